@@ -1,0 +1,71 @@
+"""nearcontact: near-contact geometric features for robotic grasping.
+
+Implements "Using Geometric Features to Represent Near-Contact Behavior in Robotic
+Grasping": hand models with grids of sample points on their links, the object's
+truncated signed distance field and ray casting, the Signed Distance and Wedge
+Distance features, GraspIt!-style closing, the Ferrari-Canny epsilon metric under
+the paper's noise model, dataset generation and the paper's CNNs.
+
+Public names are imported lazily so that ``import nearcontact`` stays fast and
+optional extras (torch, mujoco, ray) are only imported when used.
+See :mod:`nearcontact.conventions` for units, frames and sign conventions.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+# public name -> module (relative to this package) that defines it
+_LAZY = {
+    # errors
+    "NearContactError": "errors",
+    # geometry
+    "load_object": "geometry.mesh",
+    "MeshReport": "geometry.mesh",
+    "shape_names": "geometry.shapes",
+    "make_shape": "geometry.shapes",
+    "SignedDistanceField": "geometry.sdf",
+    "RayCaster": "geometry.raycast",
+    "RayHits": "geometry.raycast",
+    "PreparedObject": "geometry.prepared",
+    "prepare_object": "geometry.prepared",
+    # hands
+    "HandModel": "hands.model",
+    "load_hand": "hands.loading",
+    "hand_names": "hands.loading",
+    "GridSpec": "hands.grids",
+    # features
+    "signed_distance_feature": "features.signed_distance",
+    "wedge_feature": "features.wedge",
+    "tile_features": "features.image",
+    "temporal_features": "features.temporal",
+    # grasp
+    "close_hand": "grasp.closing",
+    "ClosingResult": "grasp.closing",
+    "epsilon": "grasp.quality",
+    "EpsilonResult": "grasp.quality",
+    "NoiseModel": "grasp.noise",
+    "expected_epsilon": "grasp.noise",
+    "nominal_grasps": "grasp.sampling",
+    # data
+    "open_dataset": "data.store",
+    "generate_dataset": "data.generate",
+}
+
+__all__ = sorted(_LAZY) + ["__version__"]
+
+
+def __getattr__(name: str):
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'nearcontact' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__
