@@ -1,0 +1,582 @@
+"""Load a hand from a MuJoCo MJCF file into a :class:`~nearcontact.hands.model.HandModel`.
+
+The file is compiled by MuJoCo (``mujoco.MjModel.from_xml_path``; the ``mujoco`` extra)
+and the *compiled* model arrays are read, so defaults classes, ``fromto``, angle units,
+mesh scaling and MuJoCo's re-centring of mesh vertices are all resolved by MuJoCo.
+
+What the loader maps
+--------------------
+Links
+    Every body except the world becomes a :class:`~nearcontact.hands.model.Link` named
+    after the body, whose frame is the body frame. Its ``mesh`` is the concatenation of
+    the body's collision geoms in the body frame (metres): a geom is a *collision* geom
+    when its ``contype`` or ``conaffinity`` is non-zero or it is in group 3; the others
+    (typically ``group 2``, ``contype = conaffinity = 0``) are *visual*. A body without
+    collision geoms falls back to its visual geoms (``prefer="visual"`` reverses the
+    preference; the choice is per body). Geom types sphere, capsule, ellipsoid,
+    cylinder, box and mesh are supported; plane, hfield and sdf geoms on a hand body are
+    refused. Mesh geoms use MuJoCo's compiled vertices and faces (the mesh itself, not
+    the convex hull MuJoCo collides with). Geoms of the world body (floors, fixtures) are not part of the hand and are
+    ignored.
+Root
+    When the world has exactly one child body and that body has no joints, it is the
+    root link and its placement in the world is dropped (the hand is described in that
+    body's frame). Otherwise a root link named after the world body (``"world"``) is
+    added and the top-level bodies hang from it, placed as in the file.
+Joints
+    ``hinge`` -> revolute, ``slide`` -> prismatic; ``free`` and ``ball`` joints are
+    refused. A body without joints is welded to its parent by a fixed joint named
+    ``"<body>__fixed"``. MuJoCo puts a joint at ``pos`` in the (child) body frame and
+    rotates the body about that anchor; the loader reproduces this exactly: a body with
+    joints ``j1..jk`` becomes the chain ``parent -> <body>/<j1> -> ... -> body``, where the
+    intermediate *virtual* links (named ``"<body>/<joint>"``, no mesh) are added only
+    where needed (several joints in one body, or a joint with non-zero ``pos``). A joint
+    ``ref`` is folded into the joint origin, so that joint values equal MuJoCo ``qpos``.
+    Limits are the joint ``range``; a hinge without a range gets ``[-pi, pi]``, a slide
+    without a range is refused.
+Couplings (joint = a * q[dof] + b)
+    * Joint equality constraints (``<equality><joint joint1 joint2 polycoef>``, active)
+      with a linear polynomial, ``y - y0 = c0 + c1 (x - x0)`` (``y`` = joint1, ``x`` = joint2,
+      ``y0``, ``x0`` their reference positions): joint1 is driven by joint2's DOF with
+      multiplier ``c1`` and offset ``y0 + c0 - c1 x0``. Non-zero ``c2..c4`` are refused.
+      Without ``joint2``, joint1 is held at ``y0 + c0`` (an undriven joint, ``dof = -1``).
+    * Fixed tendons driven by an actuator (``<fixed>`` tendon whose every element is a
+      joint, named as the ``tendon`` of an actuator): the tendon length
+      ``L = sum_i c_i q_i`` becomes one DOF, named after the tendon, and every joint of the
+      tendon gets the equal-share (least-norm) reading ``q_i = c_i / (sum_k c_k^2) * L``.
+      For the Shadow hand's ``rh_FFJ0 = FFJ1 + FFJ2`` this gives ``J1 = J2 = J0 / 2``, the
+      rigid reading of the real hand's coupled distal joints; the DOF limits are the
+      ``L`` range allowed by every joint's range (and the tendon's ``range`` if
+      limited), ``[0, pi]`` for the Shadow hand. A tendon is not mapped (and a
+      :class:`~nearcontact.errors.NearContactWarning` says so) when one of its joints is
+      also driven otherwise (an actuator on the joint, a joint equality, another tendon).
+    * Other constraints (connect, weld, tendon and flex equalities, unactuated tendons)
+      do not map to a rigid coupling and are ignored with a warning.
+DOFs
+    One DOF per hinge/slide joint that is not coupled, named after the joint, plus one
+    per mapped tendon, in MuJoCo's joint order (a tendon DOF sits where its first joint
+    is). ``dof_velocities`` are all ``+1`` (loaded hands close toward the upper limits
+    unless the caller says otherwise). ``hand_frame=None``: the root link frame is the
+    hand frame (``T_hand_root = I``); pass ``hand_frame`` (4, 4) to set it.
+
+Errors
+------
+Before compiling, the file is checked for malformed XML, no bodies, mesh files that do
+not exist (naming the file and the bodies using it), joints named by equalities,
+tendons or actuators that do not exist, and explicit joint ranges with lower > upper;
+everything found is raised together in one :class:`~nearcontact.errors.HandModelError`.
+Whatever MuJoCo's compiler still refuses is reported with its message, and problems
+found in the compiled model (free/ball joints, unsupported geoms, non-linear
+equalities, coupling cycles) are collected the same way. ``<include>``\\d files are not
+pre-checked (MuJoCo's compiler reports their problems).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import HandModelError, NearContactWarning, require_extra
+from . import _primitives as prim
+from .urdf import _check_hand_frame, _concatenate, _parse_xml_strict, _resolve_couplings
+
+__all__ = ["load_mjcf"]
+
+
+def load_mjcf(path, grids=None, *, hand_frame=None, prefer: str = "collision"):
+    """Load an MJCF hand model.
+
+    Parameters
+    ----------
+    path : str or Path
+        The MJCF ``.xml`` file.
+    grids : GridSpec, str, Path, list of dict or None
+        Grid specification handed to :class:`~nearcontact.hands.model.HandModel`.
+    hand_frame : (4, 4) float or None
+        Pose of the root link in the hand frame, ``T_hand_root``; ``None``: identity.
+    prefer : {"collision", "visual"}
+        Which geoms of each body to use; the other kind is the per-body fallback.
+
+    Returns
+    -------
+    HandModel
+        Named after the ``<mujoco model>`` attribute; ``source`` is the resolved path.
+
+    Raises
+    ------
+    HandModelError
+        Naming every problem found (see the module docstring).
+    MissingExtraError
+        When the ``mujoco`` package is not installed.
+    """
+    path = Path(path)
+    if prefer not in ("collision", "visual"):
+        raise HandModelError(f"prefer must be 'collision' or 'visual', got {prefer!r}")
+    T_hand_root = _check_hand_frame(hand_frame)
+    if not path.is_file():
+        raise HandModelError(f"MJCF file not found: '{path}'")
+    path = path.resolve()
+    root = _parse_xml_strict(path, "MJCF")
+    problems = _prevalidate(root, path)
+    if problems:
+        raise HandModelError(f"invalid MJCF '{path}'", problems)
+
+    mujoco = require_extra("mujoco", "mujoco")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except Exception as exc:  # MuJoCo raises ValueError with its compiler message
+        raise HandModelError(
+            f"invalid MJCF '{path}': MuJoCo cannot compile it", [str(exc).strip()]
+        ) from exc
+    name = root.get("model") or path.stem
+    return _from_model(model, mujoco, path, name, grids, T_hand_root, prefer)
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def _name(model, mujoco, objtype, i, fallback):
+    n = mujoco.mj_id2name(model, objtype, int(i))
+    return n if n else fallback
+
+
+def _quat_to_matrix(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _pose(pos, quat) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = _quat_to_matrix(quat)
+    T[:3, 3] = pos
+    return T
+
+
+def _translation(p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _motion(jtype: str, axis, value: float) -> np.ndarray:
+    """The joint motion of ``value`` about / along unit ``axis``."""
+    if jtype == "prismatic":
+        return _translation(np.asarray(axis) * value)
+    from ..conventions import axis_angle_to_matrix
+
+    T = np.eye(4)
+    T[:3, :3] = axis_angle_to_matrix(axis, value)
+    return T
+
+
+def _geom_mesh(model, mujoco, g):
+    """Geom ``g`` as a trimesh in its own frame; raises HandModelError for bad geoms."""
+    G = mujoco.mjtGeom
+    t = int(model.geom_type[g])
+    size = np.asarray(model.geom_size[g], dtype=np.float64)
+    if t == G.mjGEOM_SPHERE:
+        return prim.sphere_mesh(size[0])
+    if t == G.mjGEOM_CAPSULE:
+        return prim.capsule_mesh(size[0], 2.0 * size[1])
+    if t == G.mjGEOM_ELLIPSOID:
+        return prim.ellipsoid_mesh(size[:3])
+    if t == G.mjGEOM_CYLINDER:
+        return prim.cylinder_mesh(size[0], 2.0 * size[1])
+    if t == G.mjGEOM_BOX:
+        return prim.box_mesh(2.0 * size[:3])
+    if t == G.mjGEOM_MESH:
+        import trimesh
+
+        mid = int(model.geom_dataid[g])
+        va, vn = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
+        fa, fn = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
+        v = np.array(model.mesh_vert[va : va + vn], dtype=np.float64)
+        f = np.array(model.mesh_face[fa : fa + fn], dtype=np.int64)
+        if fn == 0:
+            raise HandModelError(
+                f"mesh '{_name(model, mujoco, mujoco.mjtObj.mjOBJ_MESH, mid, str(mid))}' has no faces"
+            )
+        return trimesh.Trimesh(vertices=v, faces=f, process=True)
+    names = {int(G.mjGEOM_PLANE): "plane", int(G.mjGEOM_HFIELD): "hfield"}
+    raise HandModelError(f"geom type '{names.get(t, t)}' is not supported on a hand link")
+
+
+def _from_model(model, mujoco, path, name, grids, T_hand_root, prefer):
+    from .model import HandModel, Joint, Link
+
+    OBJ = mujoco.mjtObj
+    J = mujoco.mjtJoint
+    problems: list[str] = []
+    nbody = int(model.nbody)
+    world = _name(model, mujoco, OBJ.mjOBJ_BODY, 0, "world")
+    body_names = [_name(model, mujoco, OBJ.mjOBJ_BODY, b, f"body{b}") for b in range(nbody)]
+    joint_names = [_name(model, mujoco, OBJ.mjOBJ_JOINT, j, f"joint{j}") for j in range(model.njnt)]
+    if nbody <= 1:
+        raise HandModelError(f"invalid MJCF '{path}'", ["the model has no bodies"])
+
+    top = [b for b in range(1, nbody) if int(model.body_parentid[b]) == 0]
+    use_world_root = not (len(top) == 1 and int(model.body_jntnum[top[0]]) == 0)
+
+    # ---- geometry per body ---------------------------------------------------------------
+    geoms_of: dict[int, list[int]] = {}
+    for g in range(model.ngeom):
+        geoms_of.setdefault(int(model.geom_bodyid[g]), []).append(g)
+    meshes = {}
+    for b in range(1, nbody):
+        gs = geoms_of.get(b, [])
+        coll = [
+            g
+            for g in gs
+            if model.geom_contype[g] != 0
+            or model.geom_conaffinity[g] != 0
+            or model.geom_group[g] == 3
+        ]
+        vis = [g for g in gs if g not in coll]
+        first, second = (coll, vis) if prefer == "collision" else (vis, coll)
+        chosen = first if first else second
+        parts = []
+        for g in chosen:
+            try:
+                m = _geom_mesh(model, mujoco, g)
+            except HandModelError as exc:
+                gname = _name(model, mujoco, OBJ.mjOBJ_GEOM, g, f"geom {g}")
+                problems.append(f"body '{body_names[b]}', {gname}: {exc}")
+                continue
+            parts.append(prim.transformed(m, _pose(model.geom_pos[g], model.geom_quat[g])))
+        meshes[b] = _concatenate(parts)
+
+    # ---- joints -> tree ---------------------------------------------------------------------
+    links: list = []
+    joints_spec: list[dict] = []  # dicts for Joint(...)
+    jspec_of_mj: dict[int, dict] = {}
+    if use_world_root:
+        links.append(Link(name=world, mesh=None))
+    for b in range(1, nbody):
+        bname = body_names[b]
+        p = int(model.body_parentid[b])
+        parent = world if p == 0 else body_names[p]
+        if p == 0 and not use_world_root:
+            links.append(Link(name=bname, mesh=meshes[b]))  # the root
+            continue
+        cur_parent = parent
+        cur_origin = _pose(model.body_pos[b], model.body_quat[b])
+        adr, num = int(model.body_jntadr[b]), int(model.body_jntnum[b])
+        for k, j in enumerate(range(adr, adr + num)):
+            jt = int(model.jnt_type[j])
+            jname = joint_names[j]
+            if jt in (int(J.mjJNT_FREE), int(J.mjJNT_BALL)):
+                kind = "free" if jt == int(J.mjJNT_FREE) else "ball"
+                problems.append(
+                    f"body '{bname}': joint '{jname}' is a {kind} joint (only hinge and slide "
+                    "joints are supported in a hand)"
+                )
+                continue
+            jtype = "revolute" if jt == int(J.mjJNT_HINGE) else "prismatic"
+            axis = np.asarray(model.jnt_axis[j], dtype=np.float64)
+            anchor = np.asarray(model.jnt_pos[j], dtype=np.float64)
+            ref = float(model.qpos0[model.jnt_qposadr[j]])
+            if model.jnt_limited[j]:
+                lo, hi = (float(v) for v in model.jnt_range[j])
+            elif jtype == "revolute":
+                lo, hi = -math.pi, math.pi
+            else:
+                problems.append(f"joint '{jname}': a slide joint needs a range")
+                lo, hi = 0.0, 0.0
+            last = k == num - 1
+            direct = last and not np.any(anchor)
+            child = bname if direct else f"{bname}/{jname}"
+            origin = cur_origin @ _translation(anchor) @ _motion(jtype, axis, -ref)
+            spec = dict(
+                name=jname,
+                type=jtype,
+                parent=cur_parent,
+                child=child,
+                origin=origin,
+                axis=axis,
+                lower=lo,
+                upper=hi,
+            )
+            joints_spec.append(spec)
+            jspec_of_mj[j] = spec
+            if not direct:
+                links.append(Link(name=child, mesh=None))
+            cur_parent = child
+            cur_origin = _translation(-anchor)
+        if cur_parent != bname:
+            joints_spec.append(
+                dict(
+                    name=f"{bname}__fixed",
+                    type="fixed",
+                    parent=cur_parent,
+                    child=bname,
+                    origin=cur_origin,
+                    axis=np.array([0.0, 0.0, 1.0]),
+                    lower=0.0,
+                    upper=0.0,
+                )
+            )
+        links.append(Link(name=bname, mesh=meshes[b]))
+
+    # ---- couplings --------------------------------------------------------------------------
+    movable = sorted(jspec_of_mj)
+    depends: dict[str, tuple[str, float, float]] = {}  # joint1 -> (joint2, a, b)
+    held: dict[str, float] = {}  # joint -> constant value
+    E = mujoco.mjtEq
+    for e in range(model.neq):
+        et = int(model.eq_type[e])
+        ename = _name(model, mujoco, OBJ.mjOBJ_EQUALITY, e, f"equality {e}")
+        active = bool(model.eq_active0[e]) if hasattr(model, "eq_active0") else True
+        if et != int(E.mjEQ_JOINT):
+            warnings.warn(
+                f"MJCF '{path.name}': {ename} (type {E(et).name}) is not a rigid joint coupling "
+                "and is ignored by the hand model",
+                NearContactWarning,
+                stacklevel=3,
+            )
+            continue
+        if not active:
+            continue
+        j1, j2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        c = np.asarray(model.eq_data[e][:5], dtype=np.float64)
+        n1 = joint_names[j1]
+        if j1 not in jspec_of_mj or (j2 >= 0 and j2 not in jspec_of_mj):
+            continue  # a free/ball joint, already reported
+        if np.any(c[2:] != 0.0):
+            problems.append(
+                f"{ename}: joint '{n1}' polycoef {c.tolist()} is not linear (c2..c4 must be 0)"
+            )
+            continue
+        if n1 in depends or n1 in held:
+            problems.append(f"{ename}: joint '{n1}' is already coupled by another equality")
+            continue
+        y0 = float(model.qpos0[model.jnt_qposadr[j1]])
+        if j2 < 0:
+            held[n1] = y0 + c[0]
+        else:
+            x0 = float(model.qpos0[model.jnt_qposadr[j2]])
+            depends[n1] = (joint_names[j2], float(c[1]), float(y0 + c[0] - c[1] * x0))
+
+    # fixed tendons driven by actuators
+    T_ = mujoco.mjtTrn
+    W = mujoco.mjtWrap
+    direct_act = {
+        int(model.actuator_trnid[a, 0])
+        for a in range(model.nu)
+        if int(model.actuator_trntype[a]) in (int(T_.mjTRN_JOINT), int(T_.mjTRN_JOINTINPARENT))
+    }
+    act_tendons = [
+        int(model.actuator_trnid[a, 0])
+        for a in range(model.nu)
+        if int(model.actuator_trntype[a]) == int(T_.mjTRN_TENDON)
+    ]
+    tendon_couplings = {}  # tendon id -> [(mj joint, coef)]
+    used_by_tendon: dict[int, int] = {}
+    for t in range(model.ntendon):
+        tname = _name(model, mujoco, OBJ.mjOBJ_TENDON, t, f"tendon{t}")
+        adr, num = int(model.tendon_adr[t]), int(model.tendon_num[t])
+        elems = [
+            (int(model.wrap_objid[w]), float(model.wrap_prm[w]))
+            for w in range(adr, adr + num)
+            if int(model.wrap_type[w]) == int(W.mjWRAP_JOINT)
+        ]
+        is_fixed = len(elems) == num and num > 0
+        if t not in act_tendons:
+            warnings.warn(
+                f"MJCF '{path.name}': tendon '{tname}' is not driven by an actuator; it does not "
+                "couple joints in the hand model",
+                NearContactWarning,
+                stacklevel=3,
+            )
+            continue
+        if not is_fixed:
+            warnings.warn(
+                f"MJCF '{path.name}': actuated tendon '{tname}' is not a fixed (joint) tendon; "
+                "it is ignored by the hand model",
+                NearContactWarning,
+                stacklevel=3,
+            )
+            continue
+        conflict = [
+            joint_names[j]
+            for j, _ in elems
+            if j in direct_act
+            or joint_names[j] in depends
+            or joint_names[j] in held
+            or j in used_by_tendon
+            or j not in jspec_of_mj
+        ]
+        coefs = np.array([cf for _, cf in elems])
+        if conflict or not np.any(coefs != 0.0):
+            warnings.warn(
+                f"MJCF '{path.name}': fixed tendon '{tname}' is not mapped to a coupling "
+                f"(joints {conflict} are driven otherwise, or all coefficients are 0)",
+                NearContactWarning,
+                stacklevel=3,
+            )
+            continue
+        tendon_couplings[t] = elems
+        for j, _ in elems:
+            used_by_tendon[j] = t
+
+    # DOFs in joint order
+    dof_names: list[str] = []
+    dof_limits: list[tuple[float, float]] = []
+    coupling: dict[str, tuple[int, float, float]] = {}
+    for j in movable:
+        n = joint_names[j]
+        if n in depends or n in held:
+            continue
+        if j in used_by_tendon:
+            t = used_by_tendon[j]
+            if any(joint_names[jj] in coupling for jj, _ in tendon_couplings[t]):
+                continue  # tendon DOF already created at its first joint
+            elems = tendon_couplings[t]
+            ss = float(sum(cf * cf for _, cf in elems))
+            lo, hi = -math.inf, math.inf
+            for jj, cf in elems:
+                a = cf / ss
+                s = jspec_of_mj[jj]
+                if a != 0.0:
+                    b1, b2 = sorted((s["lower"] / a, s["upper"] / a))
+                    lo, hi = max(lo, b1), min(hi, b2)
+            if model.tendon_limited[t]:
+                lo = max(lo, float(model.tendon_range[t][0]))
+                hi = min(hi, float(model.tendon_range[t][1]))
+            tname = _name(model, mujoco, OBJ.mjOBJ_TENDON, t, f"tendon{t}")
+            if lo > hi:
+                problems.append(
+                    f"tendon '{tname}': the ranges of its joints leave no common tendon length"
+                )
+            idx = len(dof_names)
+            dof_names.append(tname)
+            dof_limits.append((lo, hi))
+            for jj, cf in elems:
+                coupling[joint_names[jj]] = (idx, cf / ss, 0.0)
+            continue
+        idx = len(dof_names)
+        dof_names.append(n)
+        s = jspec_of_mj[j]
+        dof_limits.append((s["lower"], s["upper"]))
+        coupling[n] = (idx, 1.0, 0.0)
+    problems += _resolve_couplings(depends, coupling, what="joint equality")
+
+    if problems:
+        raise HandModelError(f"invalid MJCF '{path}'", problems)
+
+    joints = []
+    for s in joints_spec:
+        dof, a, b = -1, 1.0, 0.0
+        if s["type"] != "fixed":
+            if s["name"] in held:
+                b = held[s["name"]]
+            else:
+                dof, a, b = coupling[s["name"]]
+        joints.append(Joint(dof=int(dof), multiplier=float(a), offset=float(b), **s))
+
+    return HandModel(
+        name=name,
+        links=links,
+        joints=joints,
+        dof_names=dof_names,
+        dof_limits=np.array(dof_limits, dtype=np.float64).reshape(-1, 2),
+        dof_velocities=np.ones(len(dof_names)),
+        breakaway=None,
+        T_hand_root=T_hand_root,
+        grids=grids,
+        source=str(path),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# pre-compile checks (collected, so several problems are reported at once)
+# ---------------------------------------------------------------------------------------
+
+
+def _prevalidate(root, path: Path) -> list[str]:
+    problems: list[str] = []
+    if root.tag != "mujoco":
+        return [f"the root element is <{root.tag}>, expected <mujoco>"]
+    has_include = root.find(".//include") is not None
+    worldbody = root.findall("worldbody")
+    bodies = [b for wb in worldbody for b in wb.iter("body")]
+    if not bodies and not has_include:
+        problems.append("<worldbody> has no <body>: the model has no links")
+
+    # mesh files
+    base = path.parent
+    comp = root.find("compiler")
+    meshdir = assetdir = None
+    if comp is not None:
+        meshdir = comp.get("meshdir")
+        assetdir = comp.get("assetdir")
+    mdir = base / (meshdir or assetdir or "")
+    mesh_users: dict[str, list[str]] = {}
+    for wb in worldbody:
+        for body in wb.iter("body"):
+            for g in body.findall("geom"):
+                m = g.get("mesh")
+                if m:
+                    mesh_users.setdefault(m, []).append(body.get("name") or "(unnamed body)")
+    for asset in root.findall("asset"):
+        for mesh in asset.findall("mesh"):
+            f = mesh.get("file")
+            if not f:
+                continue
+            name = mesh.get("name") or Path(f).stem
+            p = Path(f)
+            p = p if p.is_absolute() else mdir / p
+            if not p.is_file():
+                users = sorted(set(mesh_users.get(name, [])))
+                who = f" used by body {', '.join(repr(u) for u in users)}" if users else ""
+                problems.append(f"mesh '{name}': file '{f}' not found (looked for '{p}'){who}")
+
+    # joint names referenced by equalities, tendons and actuators
+    if not has_include:
+        jnames = {j.get("name") for wb in worldbody for j in wb.iter("joint") if j.get("name")}
+        for wb in worldbody:
+            for j in wb.iter("freejoint"):
+                if j.get("name"):
+                    jnames.add(j.get("name"))
+        for eq in root.findall("equality"):
+            for el in eq.findall("joint"):
+                for att in ("joint1", "joint2"):
+                    n = el.get(att)
+                    if n is not None and n not in jnames:
+                        problems.append(f"<equality><joint {att}='{n}'>: unknown joint '{n}'")
+        for ten in root.findall("tendon"):
+            for fixed in ten.findall("fixed"):
+                for el in fixed.findall("joint"):
+                    n = el.get("joint")
+                    if n is not None and n not in jnames:
+                        tname = fixed.get("name") or "(unnamed)"
+                        problems.append(f"tendon '{tname}': unknown joint '{n}'")
+        for act in root.findall("actuator"):
+            for el in act:
+                n = el.get("joint")
+                if n is not None and n not in jnames:
+                    aname = el.get("name") or f"<{el.tag}>"
+                    problems.append(f"actuator '{aname}': unknown joint '{n}'")
+
+    # explicit joint ranges
+    for wb in worldbody:
+        for j in wb.iter("joint"):
+            r = j.get("range")
+            if r is None:
+                continue
+            try:
+                lo, hi = (float(v) for v in r.split())
+            except ValueError:
+                problems.append(f"joint '{j.get('name')}': range '{r}' is not two numbers")
+                continue
+            if lo > hi:
+                problems.append(f"joint '{j.get('name')}': range lower {lo:g} > upper {hi:g}")
+    return problems
