@@ -1,0 +1,231 @@
+"""``nearcontact train | evaluate | predict``.
+
+``DATASET`` is a dataset directory (opened lazily with
+:func:`nearcontact.data.store.open_dataset`) or an ``.npz`` file holding a sample
+table (one array per field, see :mod:`nearcontact.learn.datasets`), handy for
+small experiments.
+
+* ``train DATASET --feature sdf|wedge --task regression|classification --out CKPT``
+  trains on every sample and writes a checkpoint (plus ``--plot PNG`` curves);
+  ``--pretrained CKPT`` fine-tunes that checkpoint instead (conv layers frozen).
+* ``evaluate DATASET --out DIR`` runs k-fold CV and writes Table II / Table I
+  analogues (Markdown + JSON) and PNG plots.
+* ``predict CKPT FEATURES.npz`` prints predicted mu_eps, sigma^2_eps (or success
+  probability) as JSON; the npz holds the checkpoint's feature array
+  ``(B, G, H, W)`` metres under its name (``sdf`` / ``wedge``, plus
+  ``<feature>_orientation`` when the model uses it).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DatasetError
+
+
+def open_table(path):
+    """A sample table from a dataset directory or an ``.npz`` file."""
+    p = Path(path)
+    if p.is_file() and p.suffix == ".npz":
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise DatasetError(f"cannot read sample table {p}: {exc}") from exc
+    if not p.exists():
+        raise DatasetError(f"dataset {p} does not exist")
+    try:
+        from ..data.store import open_dataset
+    except ImportError as exc:  # pragma: no cover - until the store lands
+        raise DatasetError(
+            f"cannot open dataset directory {p}: reader unavailable ({exc})"
+        ) from exc
+    return open_dataset(p)
+
+
+def select_hand(obj, hand: str | None):
+    """The sample table of ``hand`` from a :class:`~nearcontact.data.store.Dataset`
+    (optional when it holds one hand); a plain sample table is returned as is."""
+    if hasattr(obj, "hands") and callable(getattr(obj, "hand", None)):
+        return obj.hand(hand)
+    if hand is not None and "hand" in obj:
+        from .datasets import TableView, as_str_array, table_len, take
+
+        names = as_str_array(take(obj["hand"], np.arange(table_len(obj))))
+        rows = np.flatnonzero(names == hand)
+        if rows.size == 0:
+            raise DatasetError(f"no samples of hand {hand!r} (hands: {sorted(set(names))})")
+        return TableView(obj, rows)
+    return obj
+
+
+def _add_train_args(p) -> None:
+    g = p.add_argument_group("training")
+    g.add_argument("--epochs", type=int, default=150, help="epochs (default 150)")
+    g.add_argument("--batch-size", type=int, default=32, help="batch size (default 32)")
+    g.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    g.add_argument("--weight-decay", type=float, default=0.0)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    g.add_argument("--device", default="cpu")
+    g.add_argument("--orientation", action="store_true", help="add orientation channels")
+    g.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _config(args, **over):
+    from .train import TrainConfig
+
+    return TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        seed=args.seed,
+        num_threads=args.threads,
+        device=args.device,
+        orientation=args.orientation,
+        **over,
+    )
+
+
+def add_parser(subparsers) -> None:
+    """Register ``train``, ``evaluate`` and ``predict``."""
+    p = subparsers.add_parser("train", help="train a CNN (or the MLP baseline) on a dataset")
+    p.add_argument("dataset", metavar="DATASET", help="dataset directory or sample-table .npz")
+    p.add_argument("--feature", choices=("sdf", "wedge"), default="sdf")
+    p.add_argument("--task", choices=("regression", "classification"), default="regression")
+    p.add_argument("--model", choices=("cnn", "mlp"), default="cnn")
+    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint to write")
+    p.add_argument("--hand", help="hand to train on (required when the dataset has several)")
+    p.add_argument("--pretrained", metavar="CKPT", help="fine-tune this checkpoint")
+    p.add_argument("--unfreeze-conv", action="store_true", help="with --pretrained: train conv too")
+    p.add_argument("--plot", metavar="PNG", help="write the training curve here")
+    _add_train_args(p)
+    p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser("evaluate", help="k-fold CV; Table I / II analogues and plots")
+    p.add_argument("dataset", metavar="DATASET", help="dataset directory or sample-table .npz")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--k", type=int, default=3, help="folds (default 3)")
+    p.add_argument("--split", choices=("random", "object", "group"), default="random")
+    p.add_argument("--features", default="sdf,wedge", help="comma list (default sdf,wedge)")
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--no-classification", action="store_true", help="skip the Table I analogue")
+    p.add_argument("--pretrained-sdf", metavar="CKPT", help="GQ Model 4 (SDF) pre-trained model")
+    p.add_argument(
+        "--pretrained-wedge", metavar="CKPT", help="GQ Model 4 (wedge) pre-trained model"
+    )
+    _add_train_args(p)
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = subparsers.add_parser(
+        "predict", help="predict mu_eps, sigma^2_eps or success from features"
+    )
+    p.add_argument("checkpoint", metavar="CKPT")
+    p.add_argument("features", metavar="FEATURES.npz")
+    p.add_argument("--out", metavar="JSON", help="write here instead of stdout")
+    p.set_defaults(func=_cmd_predict)
+
+
+def _cmd_train(args) -> int:
+    from .checkpoints import load_checkpoint, save_result
+    from .evaluate import plot_training_curves
+    from .train import finetune, train_model
+
+    table = select_hand(open_table(args.dataset), args.hand)
+    config = _config(args, feature=args.feature, task=args.task, model=args.model)
+    progress = not args.no_progress
+    if args.pretrained:
+        pre = load_checkpoint(
+            args.pretrained, feature=args.feature if args.model == "cnn" else None
+        )
+        res = finetune(
+            pre, table, None, config, freeze_conv=not args.unfreeze_conv, progress=progress
+        )
+    else:
+        res = train_model(table, None, config, progress=progress)
+    attrs = dict(getattr(table, "attrs", {}) or {})
+    meta = {
+        "dataset": str(args.dataset),
+        "hand": args.hand or attrs.get("hand"),
+        "dataset_config_hash": attrs.get("config_hash"),
+        "dataset_seed": attrs.get("seed"),
+        "pretrained": args.pretrained,
+        "samples_per_s": res.samples_per_s,
+    }
+    save_result(args.out, res, meta)
+    if args.plot:
+        plot_training_curves({args.feature: [res.history]}, args.plot)
+    loss = res.history["loss"][-1] if res.history["loss"] else float("nan")
+    print(
+        f"trained {args.model} ({args.feature}, {args.task}) on {res.n_train} samples, "
+        f"{config.epochs} epochs, final loss {loss:.4g}, {res.samples_per_s:.0f} samples/s -> {args.out}"
+    )
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    from .checkpoints import load_checkpoint
+    from .evaluate import evaluate_table
+
+    table = open_table(args.dataset)
+    feats = tuple(f.strip() for f in args.features.split(",") if f.strip())
+    bad = [f for f in feats if f not in ("sdf", "wedge")]
+    if bad:
+        raise DatasetError(f"--features: unknown feature(s) {bad} (known: sdf, wedge)")
+    pretrained = {}
+    for f, path in (("sdf", args.pretrained_sdf), ("wedge", args.pretrained_wedge)):
+        if path:
+            pretrained[f] = load_checkpoint(path, feature=f)
+    summary = evaluate_table(
+        table,
+        args.out,
+        _config(args),
+        k=args.k,
+        split=args.split,
+        features=feats,
+        baselines=not args.no_baselines,
+        classification=not args.no_classification,
+        pretrained=pretrained or None,
+        progress=not args.no_progress,
+    )
+    print((Path(args.out) / "table2.md").read_text())
+    print(f"results written to {args.out} ({len(summary['table2'])} hand(s))")
+    return 0
+
+
+def _cmd_predict(args) -> int:
+    from .checkpoints import load_checkpoint
+
+    ck = load_checkpoint(args.checkpoint)
+    try:
+        with np.load(args.features, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"cannot read features file {args.features}: {exc}") from exc
+    if ck.arch["kind"] == "GraspCNN":
+        name = ck.feature_norm.feature
+        if name not in arrays:
+            raise DatasetError(
+                f"{args.features} has no {name!r} array (has {sorted(arrays)}); the checkpoint "
+                f"takes {name} features"
+            )
+        orient = arrays.get(f"{name}_orientation") if ck.feature_norm.orientation else None
+        pred = ck.predict(arrays[name], orient)
+    else:
+        from .models import pose_inputs
+
+        missing = [k for k in ("T_object_hand", "q") if k not in arrays]
+        if missing:
+            raise DatasetError(f"{args.features} lacks {missing} for the joint+pose model")
+        pred = ck.predict(pose_inputs(arrays["T_object_hand"], arrays["q"]))
+    text = json.dumps({k: np.asarray(v).tolist() for k, v in pred.items()}, indent=1)
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text + "\n")
+    return 0
