@@ -1,0 +1,68 @@
+"""Fused numba kernels for the features: transform grid points and look up the TSDF.
+
+The signed distance feature never materialises the ``(B, G, H, W, 3)`` object-frame
+points: each grid point is transformed by its link's ``T_object_link`` and looked up
+in the same pass, with exactly the clamping and interpolation of
+:meth:`SignedDistanceField.query` (shared ``_cell`` helper).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ..geometry._kernels import _cell
+
+
+@njit(cache=True, parallel=True)
+def transformed_trilinear(values, origin, inv_h, To, P, out):
+    """``out[b, g, n] = tsdf(To[b, g] @ P[g, n])``.
+
+    values (nx, ny, nz) float32; origin (3,); inv_h 1 / voxel size;
+    To (B, G, 4, 4) float64 object-from-link transforms; P (G, N, 3) float64 link-frame
+    points; out (B, G, N) float32.
+    """
+    nx, ny, nz = values.shape
+    B, G = To.shape[0], To.shape[1]
+    N = P.shape[1]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for bg in prange(B * G):
+        b = bg // G
+        g = bg % G
+        T = To[b, g]
+        for n in range(N):
+            px, py, pz = P[g, n, 0], P[g, n, 1], P[g, n, 2]
+            x = T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]
+            y = T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]
+            z = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
+            i, tx, _ = _cell(x, ox, inv_h, nx)
+            j, ty, _ = _cell(y, oy, inv_h, ny)
+            k, tz, _ = _cell(z, oz, inv_h, nz)
+            c00 = values[i, j, k] * (1.0 - tz) + values[i, j, k + 1] * tz
+            c01 = values[i, j + 1, k] * (1.0 - tz) + values[i, j + 1, k + 1] * tz
+            c10 = values[i + 1, j, k] * (1.0 - tz) + values[i + 1, j, k + 1] * tz
+            c11 = values[i + 1, j + 1, k] * (1.0 - tz) + values[i + 1, j + 1, k + 1] * tz
+            c0 = c00 * (1.0 - ty) + c01 * ty
+            c1 = c10 * (1.0 - ty) + c11 * ty
+            out[b, g, n] = c0 * (1.0 - tx) + c1 * tx
+
+
+def link_transforms(hand, T, q) -> np.ndarray:
+    """``T_object_link`` of each grid's link, ``(B, G, 4, 4)`` float64 (one FK pass)."""
+    fk = hand.forward_kinematics(q)
+    li = np.array([g.link_index for g in hand.grids])
+    return np.ascontiguousarray(np.matmul(T[:, None], fk[:, li]))
+
+
+def grid_point_stack(hand) -> np.ndarray:
+    """``(G, H*W, 3)`` float64 link-frame grid points, cached on the hand object."""
+    cached = getattr(hand, "_nc_grid_point_stack", None)
+    if cached is None:
+        cached = np.ascontiguousarray(
+            np.stack([np.asarray(g.points, np.float64).reshape(-1, 3) for g in hand.grids])
+        )
+        try:
+            hand._nc_grid_point_stack = cached
+        except AttributeError:  # pragma: no cover - slotted classes
+            pass
+    return cached

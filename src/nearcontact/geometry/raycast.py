@@ -1,0 +1,268 @@
+"""Ray casting against an object mesh (paper III-C, the wedge feature).
+
+One interface, :class:`RayCaster`, over three backends:
+
+``"open3d"``
+    ``open3d.t.geometry.RaycastingScene.cast_rays`` (Embree inside, multi-threaded).
+``"embree"``
+    ``embreex`` (Embree 4, single-threaded ``rtcIntersect1`` per ray).
+``"numpy"``
+    Exact brute-force Möller–Trumbore in float64 over every triangle, chunked. Slow
+    (``O(rays x faces)``); the reference the other backends are tested against.
+
+``"auto"`` picks the first that imports among open3d, embree, numpy.
+
+Semantics shared by all backends
+    Rays are ``origin + t * direction / |direction|`` for ``t >= 0``; the distance is
+    Euclidean (directions are normalised internally). The closest intersection with
+    ``0 <= t <= max_distance`` is reported, front and back faces alike, so a ray
+    starting inside the object reports where it leaves it. A ray starting exactly on
+    the surface may or may not report that surface at ``t ~ 0`` (floating point;
+    backend-dependent): start rays off the surface if it matters. The reported normal
+    is the outward unit normal of the hit face (from the mesh's winding), whichever
+    side was hit.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from ..errors import InputShapeError, InvalidMeshError, RayCastError
+
+BACKENDS = ("open3d", "embree", "numpy")
+_BACKEND_MODULES = {"open3d": "open3d", "embree": "embreex", "numpy": "numpy"}
+_O3D_INVALID = np.uint32(0xFFFFFFFF)
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """Closest hits of a batch of rays; every field has the rays' batch shape ``(...)``.
+
+    Attributes
+    ----------
+    distance : (...) float32
+        Metres along the (normalised) ray to the hit; ``np.inf`` on a miss.
+    hit : (...) bool
+        True where the ray hit within ``[0, max_distance]``.
+    face : (...) int64
+        Index of the hit face in ``mesh.faces``; -1 on a miss.
+    normal : (...) + (3,) float32
+        Outward unit normal of the hit face (object frame); zeros on a miss.
+    """
+
+    distance: np.ndarray
+    hit: np.ndarray
+    face: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.distance.shape
+
+
+def _importable(backend: str) -> bool:
+    try:
+        importlib.import_module(_BACKEND_MODULES[backend])
+    except ImportError:
+        return False
+    return True
+
+
+class RayCaster:
+    """Closest-hit ray casting against a triangle mesh.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The object (metres, object frame). Its face normals (outward for a
+        consistently wound watertight mesh) are the reported normals.
+    backend : {"auto", "open3d", "embree", "numpy"}
+        See the module docstring; :meth:`available_backends` lists what imports.
+
+    Raises
+    ------
+    RayCastError
+        Unknown or unavailable backend.
+    InvalidMeshError
+        Empty mesh or non-finite vertices.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, backend: str = "auto"):
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise InvalidMeshError(f"mesh must be a trimesh.Trimesh, got {type(mesh).__name__}")
+        V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        if len(V) == 0 or len(F) == 0:
+            raise InvalidMeshError("mesh is empty (no vertices or faces)")
+        if not np.all(np.isfinite(V)):
+            raise InvalidMeshError("mesh has non-finite (NaN or inf) vertices")
+        if backend == "auto":
+            backend = self.available_backends()[0]
+        if backend not in BACKENDS:
+            raise RayCastError(f"unknown ray-casting backend {backend!r}; choose from {BACKENDS}")
+        if not _importable(backend):
+            raise RayCastError(
+                f"ray-casting backend {backend!r} needs the '{_BACKEND_MODULES[backend]}' "
+                f"package, which does not import; available: {self.available_backends()}"
+            )
+        self.backend = backend
+        self.vertices = V
+        self.faces = F
+        fn = np.asarray(mesh.face_normals, dtype=np.float64)
+        # (n_faces + 1, 3): the last row (index -1) is the zero normal of a miss
+        self._normals = np.zeros((len(F) + 1, 3), dtype=np.float32)
+        self._normals[: len(F)] = fn
+        self._scene = None
+        if backend == "open3d":
+            o3d = importlib.import_module("open3d")
+            self._scene = o3d.t.geometry.RaycastingScene()
+            self._scene.add_triangles(
+                o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
+            )
+            self._o3d = o3d
+        elif backend == "embree":
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+
+            self._scene = rtcore_scene.EmbreeScene()
+            TriangleMesh(self._scene, V.astype(np.float32), F.astype(np.int32))
+        else:
+            tri = V[F]
+            self._v0 = tri[:, 0]
+            self._e1 = tri[:, 1] - tri[:, 0]
+            self._e2 = tri[:, 2] - tri[:, 0]
+
+    @staticmethod
+    def available_backends() -> list[str]:
+        """Backends whose package imports, in ``"auto"`` preference order."""
+        return [b for b in BACKENDS if _importable(b)]
+
+    def __repr__(self) -> str:
+        return f"RayCaster(backend={self.backend!r}, faces={len(self.faces)})"
+
+    # ------------------------------------------------------------------ cast
+    def cast(self, origins, directions, max_distance=np.inf) -> RayHits:
+        """Closest hit of each ray.
+
+        Parameters
+        ----------
+        origins : (..., 3) float, metres, object frame
+        directions : (..., 3) float, object frame, any non-zero length
+            ``origins`` and ``directions`` broadcast against each other (e.g. one
+            origin ``(n, 1, 3)`` with ``(n, R, 3)`` directions).
+        max_distance : float or array broadcastable to the batch shape, metres
+            Hits farther than this are misses (default: no limit).
+
+        Returns
+        -------
+        RayHits
+            Fields of the broadcast batch shape ``(...)``.
+
+        Raises
+        ------
+        InputShapeError
+            Shapes that are not ``(..., 3)`` or do not broadcast, NaN/inf values, a
+            zero direction, or a negative/NaN ``max_distance``.
+        """
+        o = np.asarray(origins)
+        d = np.asarray(directions)
+        for name, a in (("origins", o), ("directions", d)):
+            if a.ndim < 1 or a.shape[-1] != 3:
+                raise InputShapeError(f"{name} must have shape (..., 3), got {a.shape}")
+            if a.dtype.kind not in "fiu":
+                raise InputShapeError(f"{name} must be numeric, got dtype {a.dtype}")
+        try:
+            batch = np.broadcast_shapes(o.shape[:-1], d.shape[:-1])
+        except ValueError:
+            raise InputShapeError(
+                f"origins {o.shape} and directions {d.shape} do not broadcast"
+            ) from None
+        if not np.all(np.isfinite(o)):
+            raise InputShapeError("origins contains non-finite (NaN or inf) values")
+        dtype = np.float64 if self.backend == "numpy" else np.float32
+        d = d.astype(dtype, copy=False)
+        n2 = np.einsum("...i,...i->...", d, d)
+        if not np.all(np.isfinite(n2)):
+            raise InputShapeError("directions contains non-finite (NaN or inf) values")
+        if np.any(n2 == 0):
+            idx = np.argwhere(n2 == 0)[0]
+            raise InputShapeError(f"directions has a zero-length vector at index {tuple(idx)}")
+        md = np.asarray(max_distance, dtype=np.float64)
+        if np.any(np.isnan(md)) or np.any(md < 0):
+            raise InputShapeError(f"max_distance must be >= 0 (metres), got {max_distance!r}")
+        try:
+            np.broadcast_shapes(md.shape, batch)
+        except ValueError:
+            raise InputShapeError(
+                f"max_distance {md.shape} does not broadcast to the ray batch {batch}"
+            ) from None
+        n = int(np.prod(batch, dtype=np.int64))
+        du = d / np.sqrt(n2)[..., None]
+
+        if self.backend == "open3d":
+            rays = np.empty(batch + (6,), dtype=np.float32)
+            rays[..., :3] = o
+            rays[..., 3:] = du
+            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays.reshape(n, 6)))
+            t = res["t_hit"].numpy()
+            ids = res["primitive_ids"].numpy()
+            hit = ids != _O3D_INVALID
+            face = ids.astype(np.int64)
+        elif self.backend == "embree":
+            oo = np.empty(batch + (3,), dtype=np.float32)
+            oo[...] = o
+            dd = np.empty(batch + (3,), dtype=np.float32)
+            dd[...] = du
+            res = self._scene.run(oo.reshape(n, 3), dd.reshape(n, 3), output=1)
+            face = res["primID"].astype(np.int64)
+            t = res["tfar"]
+            hit = face >= 0
+        else:
+            oo = np.broadcast_to(o.astype(np.float64, copy=False), batch + (3,)).reshape(n, 3)
+            dd = np.broadcast_to(du, batch + (3,)).reshape(n, 3)
+            t, face = self._cast_numpy(oo, dd)
+            hit = face >= 0
+        if md.ndim or np.isfinite(md):
+            hit &= t <= np.broadcast_to(md, batch).reshape(n)
+        distance = np.where(hit, t, np.float32(np.inf)).astype(np.float32, copy=False)
+        face = np.where(hit, face, -1)
+        normal = self._normals[face]
+        return RayHits(
+            distance.reshape(batch),
+            hit.reshape(batch),
+            face.reshape(batch),
+            normal.reshape(batch + (3,)),
+        )
+
+    def _cast_numpy(self, o: np.ndarray, d: np.ndarray, chunk_pairs: int = 1 << 20):
+        """Brute-force Möller–Trumbore (float64): ``(t (n,) float64, face (n,) int64)``."""
+        n = len(o)
+        nf = len(self._v0)
+        t_out = np.full(n, np.inf)
+        f_out = np.full(n, -1, dtype=np.int64)
+        step = max(1, chunk_pairs // nf)
+        v0, e1, e2 = self._v0, self._e1, self._e2
+        scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+        for s in range(0, n, step):
+            oc = o[s : s + step, None, :]
+            dc = d[s : s + step, None, :]
+            pvec = np.cross(dc, e2)
+            det = np.einsum("rfi,fi->rf", pvec, e1)
+            ok = np.abs(det) > 1e-14 * scale
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            tvec = oc - v0
+            u = np.einsum("rfi,rfi->rf", tvec, pvec) * inv
+            qvec = np.cross(tvec, e1)
+            v = np.einsum("rfi,rfi->rf", np.broadcast_to(dc, qvec.shape), qvec) * inv
+            t = np.einsum("rfi,fi->rf", qvec, e2) * inv
+            valid = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0)
+            t = np.where(valid, t, np.inf)
+            f = np.argmin(t, axis=1)
+            tm = t[np.arange(len(f)), f]
+            t_out[s : s + step] = tm
+            f_out[s : s + step] = np.where(np.isfinite(tm), f, -1)
+        return t_out, f_out
