@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import nearcontact as nc  # noqa: E402
 from _common import emit, machine, measure, rate  # noqa: E402
 from nearcontact.conventions import make_transform, rpy_to_matrix  # noqa: E402
-from nearcontact.features.wedge import _grid_frames, wedge_geometry  # noqa: E402
+from nearcontact.features._kernels import grid_point_stack, link_transforms, wedge_rays  # noqa: E402
+from nearcontact.features.wedge import wedge_geometry  # noqa: E402
 
 
 def poses_around(n: int, radius: float, seed: int = 0) -> np.ndarray:
@@ -41,7 +42,7 @@ def raw_cast_timing(caster, origins, dirs):
         import open3d as o3d
 
         rays = np.ascontiguousarray(np.concatenate([origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)], axis=1), dtype=np.float32)
-        tensor = o3d.core.Tensor.from_numpy(rays)
+        tensor = o3d.core.Tensor(rays)
         return measure(lambda: caster._scene.cast_rays(tensor), repeat=15, warmup=3), "open3d cast_rays"
     if caster.backend == "embree":
         o = np.ascontiguousarray(origins, dtype=np.float32)
@@ -70,20 +71,20 @@ def bench_sdf_feature():
     })
 
 
-def bench_wedge_feature():
+def bench_wedge_feature(backend: str = "auto"):
     hand = nc.load_hand("barrett")
-    obj = nc.prepare_object("sphere-m", hand_span=hand.span)
+    obj = nc.prepare_object("sphere-m", hand_span=hand.span, backend=backend)
     T = nc.conventions.look_at_transform([0.0, 0.0, 0.035 + 0.06], [0.0, 0.0, -1.0])
     q = hand.open_configuration()
     wedge_geometry(hand, 30)  # cached directions (built once per hand)
     feat = measure(lambda: nc.wedge_feature(hand, obj.caster, T, q, n_rays=30), repeat=15, warmup=3)
     # the raw cast of the very same rays, through the backend's own call
-    Tb, qb = T[None], q[None]
-    frames = _grid_frames(hand, Tb, qb)
     geo = wedge_geometry(hand, 30)
-    dirs = np.einsum("bgij,ghrwj->bghrwi", frames[2].astype(np.float32), geo.directions).reshape(-1, 3)
-    origins = np.broadcast_to(frames[0].astype(np.float32)[:, :, :, None], frames[0].shape[:3] + (30,) + frames[0].shape[3:]).reshape(-1, 3)
-    origins = np.ascontiguousarray(origins)
+    G, H, W = len(hand.grids), *hand.grids[0].points.shape[:2]
+    To = link_transforms(hand, T[None], q[None])
+    rays = np.empty((G * H * 30 * W, 6), dtype=np.float32)
+    wedge_rays(To, grid_point_stack(hand).reshape(G, H, W, 3), geo.directions, rays)
+    origins, dirs = rays[:, :3], rays[:, 3:]
     raw, raw_kind = raw_cast_timing(obj.caster, origins, dirs)
     n_rays = origins.shape[0]
     emit({
@@ -98,4 +99,8 @@ def bench_wedge_feature():
 if __name__ == "__main__":
     emit({"benchmark": "machine", **machine()})
     bench_sdf_feature()
-    bench_wedge_feature()
+    import nearcontact.geometry.raycast as rc
+
+    for b in rc.RayCaster.available_backends():
+        if b != "numpy":
+            bench_wedge_feature(b)

@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import InputShapeError
 from ._common import broadcast_pose_q, grid_shape
+from ._kernels import PARALLEL_RAYS, grid_point_stack, link_transforms, wedge_rays, wedge_rays_serial
 
 GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
@@ -135,19 +136,17 @@ def _grid_frames(hand, T, q):
     return points, normals, R
 
 
-def _cast_grids(caster, frames, dirs_link, max_distance):
-    """Distances ``(B, G, H, R, W)`` (inf on miss), hit normals and object-frame directions."""
-    points, _, rot = frames
-    B, G, H, W = points.shape[:4]
-    R = dirs_link.shape[2]
-    dirs = np.einsum("bgij,ghrwj->bghrwi", rot.astype(np.float32), dirs_link, optimize=True)
-    origins = np.broadcast_to(points.astype(np.float32)[:, :, :, None, :, :], dirs.shape)
-    hits = caster.cast(origins.reshape(-1, 3), dirs.reshape(-1, 3), max_distance)
-    return (
-        np.asarray(hits.distance).reshape(B, G, H, R, W),
-        np.asarray(hits.normal).reshape(B, G, H, R, W, 3),
-        dirs,
-    )
+def _cast_grids(caster, hand, T, q, geo, max_distance):
+    """Distances ``(B, G, H, R, W)`` float32 (inf on miss) and hit faces (-1 on miss)."""
+    G, H, W = grid_shape(hand)
+    R = geo.directions.shape[2]
+    To = link_transforms(hand, T, q)
+    P = grid_point_stack(hand).reshape(G, H, W, 3)
+    rays = np.empty((len(T) * G * H * R * W, 6), dtype=np.float32)
+    (wedge_rays if len(rays) >= PARALLEL_RAYS else wedge_rays_serial)(To, P, geo.directions, rays)
+    t, face = caster.cast_prepared(rays, float(max_distance))
+    shape = (len(T), G, H, R, W)
+    return t.reshape(shape), face.reshape(shape)
 
 
 def wedge_feature(
@@ -194,15 +193,17 @@ def wedge_feature(
     if max_distance is None:
         max_distance = float(hand.span)
     geo = wedge_geometry(hand, n_rays, half_angle)
-    frames = _grid_frames(hand, T, q)
-    dist, normal, dirs = _cast_grids(caster, frames, geo.directions, max_distance)
+    dist, face = _cast_grids(caster, hand, T, q, geo, max_distance)
     B, R = len(T), n_rays
+    if not (return_details or variable_angle):
+        return np.where(np.isfinite(dist), dist, np.float32(miss_value)).reshape(B, G, H * R, W)
+    frames = _grid_frames(hand, T, q)
+    normal = caster.face_normals(face)
     angles = np.broadcast_to(geo.half_angles[None, :, None, None], (B, G, H, W)).astype(np.float32)
     if variable_angle:
-        dist, normal, dirs, angles = _narrow(caster, hand, frames, dist, normal, dirs, angles, max_distance, n_shrink)
+        dist, normal, angles = _narrow(caster, hand, frames, dist.copy(), normal.copy(), angles, max_distance, n_shrink)
     hit = np.isfinite(dist)
-    img = np.where(hit, dist, np.float32(miss_value)).astype(np.float32)
-    out = img.reshape(B, G, H * R, W)
+    out = np.where(hit, dist, np.float32(miss_value)).astype(np.float32).reshape(B, G, H * R, W)
     if not return_details:
         return out
     nearest = np.where(hit.any(axis=3), np.where(hit, dist, np.inf).min(axis=3), miss_value).astype(np.float32)
@@ -233,7 +234,7 @@ class WedgeDetails:
     half_angles: np.ndarray
 
 
-def _narrow(caster, hand, frames, dist, normal, dirs, angles, max_distance, n_shrink):
+def _narrow(caster, hand, frames, dist, normal, angles, max_distance, n_shrink):
     """Variable-angle wedge: halve the cone of points whose central ray hits but some rays miss."""
     points, grid_normals, rot = frames
     R = dist.shape[3]
@@ -256,5 +257,4 @@ def _narrow(caster, hand, frames, dist, normal, dirs, angles, max_distance, n_sh
         hits = caster.cast(o.reshape(-1, 3), d_obj.reshape(-1, 3), max_distance)
         dist[b, g, h, :, w] = np.asarray(hits.distance).reshape(-1, R)
         normal[b, g, h, :, w] = np.asarray(hits.normal).reshape(-1, R, 3)
-        dirs[b, g, h, :, w] = d_obj
-    return dist, normal, dirs, angles
+    return dist, normal, angles

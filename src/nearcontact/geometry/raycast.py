@@ -238,6 +238,40 @@ class RayCaster:
             normal.reshape(batch + (3,)),
         )
 
+    def cast_prepared(self, rays: np.ndarray, max_distance: float = np.inf):
+        """Fast path for callers that build their rays themselves (the wedge feature).
+
+        ``rays`` : ``(n, 6)`` float32 C-contiguous ``[origin, unit direction]`` rows,
+        object frame, already validated by the caller (finite, unit directions: this
+        method checks neither). ``max_distance`` : scalar metres.
+
+        Returns ``(distance (n,) float32, face (n,) int64)``: ``np.inf`` / ``-1`` on a
+        miss or beyond ``max_distance``. Same hits as :meth:`cast`; no other work.
+        """
+        n = rays.shape[0]
+        if self.backend == "open3d":
+            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
+            t = res["t_hit"].numpy()
+            face = res["primitive_ids"].numpy().astype(np.int64)
+            face[face == np.int64(_O3D_INVALID)] = -1
+        elif self.backend == "embree":
+            res = self._scene.run(
+                np.ascontiguousarray(rays[:, :3]), np.ascontiguousarray(rays[:, 3:]), output=1
+            )
+            face = res["primID"].astype(np.int64)
+            t = res["tfar"]
+        else:
+            t, face = self._cast_numpy(rays[:, :3].astype(np.float64), rays[:, 3:].astype(np.float64))
+        t = np.asarray(t, dtype=np.float32).reshape(n)
+        miss = (face < 0) | (t > max_distance)
+        t = np.where(miss, np.float32(np.inf), t)
+        face = np.where(miss, -1, face)
+        return t, face
+
+    def face_normals(self, face: np.ndarray) -> np.ndarray:
+        """Outward unit normals ``(..., 3)`` float32 of faces ``face`` (zeros for -1)."""
+        return self._normals[face]
+
     def _cast_numpy(self, o: np.ndarray, d: np.ndarray, chunk_pairs: int = 1 << 20):
         """Brute-force Möller–Trumbore (float64): ``(t (n,) float64, face (n,) int64)``."""
         n = len(o)
