@@ -49,9 +49,20 @@ _LAZY = {
     "NoiseModel": "grasp.noise",
     "expected_epsilon": "grasp.noise",
     "nominal_grasps": "grasp.sampling",
+    "build_scene": "grasp.physics",
+    "shake_test": "grasp.physics",
+    "ShakeResult": "grasp.physics",
+    "paper_grasp_set": "grasp.paper_grasps",
     # data
     "open_dataset": "data.store",
     "generate_dataset": "data.generate",
+    "load_config": "data.config",
+    # learning (torch extra)
+    "TrainConfig": "learn.train",
+    "train_model": "learn.train",
+    "cross_validate": "learn.evaluate",
+    "load_checkpoint": "learn.checkpoints",
+    "reproduce": "reproduce",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -59,7 +59,7 @@ def test_names_and_counts():
 def barrett_tip(finger, spread, d):
     """Fingertip (hand frame) from 50 / 70 / 55 mm and the GraspIt! coupling, by hand."""
     t1 = d + D(5)
-    t2 = d / 3 + D(40)
+    t2 = d / 3 + D(40) - D(40)  # joint value minus the distal link's 40 deg rest offset
     if finger == 3:
         pivot, r = np.zeros(3), np.array([-1.0, 0.0, 0.0])
     elif finger == 1:

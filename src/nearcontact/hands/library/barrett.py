@@ -28,6 +28,10 @@ Link frames (every finger link)
     (object-facing) side, ``y`` the joint axis direction (joint axis is ``-y``).
 
 Open configuration: ``[0, 0, 0, 0]`` (spread 0, fingers open: proximal 5 deg, distal 40 deg).
+The distal joint's zero is rotated by ``-40 deg`` (:data:`DISTAL_REST`): at the open
+configuration the distal link is in line with the proximal link (straight fingers, 5 deg
+inward), and closing bends it by ``d / 3`` relative to the proximal. GraspIt!'s joint
+values (``d + 5 deg``, ``d / 3 + 40 deg``) are kept exactly.
 
 Grids (``barrett_grids.toml``): 7, 20 x 20 -- the palm surface and the inner faces of
 the proximal and distal links of the three fingers.
@@ -53,6 +57,10 @@ FLEX_MAX = math.radians(144.0)
 PROXIMAL_OFFSET = math.radians(5.0)
 DISTAL_OFFSET = math.radians(40.0)
 DISTAL_RATIO = 1.0 / 3.0
+#: distal joint value at which the distal link is in line with the proximal link: the
+#: 40 deg offset of GraspIt!'s coupling lives in the distal link's frame, so the open
+#: hand has straight fingers (as the real BH8 opens) rather than tips bent 45 deg inward
+DISTAL_REST = DISTAL_OFFSET
 
 
 def build(grids=None) -> HandModel:
@@ -103,7 +111,7 @@ def build(grids=None) -> HandModel:
                 "revolute",
                 f"f{f}_proximal",
                 f"f{f}_distal",
-                translate(0.0, 0.0, PROXIMAL_LENGTH),
+                translate(0.0, 0.0, PROXIMAL_LENGTH) @ rotate([0.0, -1.0, 0.0], -DISTAL_REST),
                 [0.0, -1.0, 0.0],
                 DISTAL_OFFSET,
                 DISTAL_RATIO * FLEX_MAX + DISTAL_OFFSET,

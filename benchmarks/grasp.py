@@ -1,0 +1,248 @@
+"""Grasp benchmarks (JSON on stdout).
+
+Sections (one function each; ``main`` runs them and prints one JSON document):
+
+* ``bench_epsilon`` -- :func:`nearcontact.grasp.quality.epsilon` against a plain
+  ``scipy.spatial.ConvexHull(wrenches)`` + ``min(-offset)`` implementation on the
+  same wrenches, in the same run, for 3 / 6 / 12 contacts (8 cone edges, mu 0.4).
+  Method: seeded random grasps on a 6 x 10 x 16 cm box (contacts on the faces, inward
+  normals tilted by N(0, 0.1) rad); the two implementations are timed interleaved,
+  ``repeats`` times over the whole set after a warm-up, and the median ms per call is
+  reported with the spread (min/max over repeats); values are compared to 1e-9
+  relative (force closure) and on the force-closure decision. Figures are given for
+  all grasps and for the force-closure ones only (no early exit helps those).
+
+Run: ``python benchmarks/grasp.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+try:  # shared helpers, when another part of the project provides them
+    sys.path.insert(0, os.path.dirname(__file__))
+    import _common  # type: ignore  # noqa: F401
+except Exception:  # pragma: no cover - optional
+    _common = None
+
+
+def machine_metadata() -> dict:
+    if _common is not None and hasattr(_common, "machine_metadata"):
+        try:
+            return _common.machine_metadata()
+        except Exception:  # pragma: no cover
+            pass
+    import scipy
+
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "loadavg": os.getloadavg() if hasattr(os, "getloadavg") else None,
+    }
+
+
+HALF = np.array([0.03, 0.05, 0.08])  # box half extents, metres
+
+
+def random_box_grasps(rng, n_contacts: int, count: int):
+    """``count`` grasps of ``n_contacts`` contacts on a box, inward normals (object frame)."""
+    out = []
+    for _ in range(count):
+        face = rng.integers(0, 3, size=n_contacts)
+        sign = rng.choice([-1.0, 1.0], size=n_contacts)
+        p = rng.uniform(-1, 1, size=(n_contacts, 3)) * HALF
+        p[np.arange(n_contacts), face] = sign * HALF[face]
+        n = np.zeros((n_contacts, 3))
+        n[np.arange(n_contacts), face] = -sign
+        n += rng.normal(scale=0.1, size=n.shape)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        out.append((p, n))
+    return out
+
+
+def plain_epsilon(W: np.ndarray) -> float:
+    """The reference: full qhull hull of the wrenches, min(-offset); -inf on qhull error."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return float(np.min(-ConvexHull(W).equations[:, -1]))
+    except QhullError:
+        return -np.inf
+
+
+def _time_set(fn, items, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for it in items:
+            fn(it)
+        times.append((time.perf_counter() - t0) / len(items) * 1e3)
+    return times
+
+
+def bench_epsilon(quick: bool = False, seed: int = 0) -> dict:
+    from nearcontact.grasp.quality import epsilon, grasp_wrenches, graspit_torque_scale
+
+    corners = np.array(np.meshgrid(*[[-h, h] for h in HALF])).reshape(3, -1).T
+    center = np.zeros(3)
+    ts = graspit_torque_scale(corners, center)
+    rng = np.random.default_rng(seed)
+    count = 10 if quick else 30
+    repeats = 3 if quick else 5
+    results = {}
+    for n_contacts in (3, 6, 12):
+        # a pool from which "all" takes the first `count` grasps and "force_closure_only"
+        # the first `count` force-closure ones (3 contacts rarely close on a box)
+        pool = random_box_grasps(rng, n_contacts, (20 if n_contacts == 3 else 2) * count)
+        W = [grasp_wrenches(p, n, center=center, torque_scale=ts).reshape(-1, 6) for p, n in pool]
+        ref = np.array([plain_epsilon(w) for w in W])
+        fc_ref = ref > 1e-12 * np.array([np.abs(w).max() for w in W])
+        fc_idx = np.flatnonzero(fc_ref)[:count]
+        ours = [epsilon(p, n, center=center, torque_scale=ts) for p, n in pool]
+        fc_ours = np.array([r.force_closure for r in ours])
+        val = np.array([r.value for r in ours])
+        rel = np.abs(val[fc_ref] - ref[fc_ref]) / ref[fc_ref] if fc_ref.any() else np.zeros(0)
+        entry = {
+            "grasps_compared": len(pool),
+            "force_closure_compared": int(fc_ref.sum()),
+            "decision_agrees": bool(np.array_equal(fc_ref, fc_ours)),
+            "max_rel_error": float(rel.max()) if rel.size else 0.0,
+        }
+        for label, sel in (
+            ("all", np.arange(count)),
+            ("force_closure_only", fc_idx),
+        ):
+            if sel.size == 0:
+                continue
+            g = [pool[i] for i in sel]
+            w = [W[i] for i in sel]
+            epsilon(*g[0], center=center, torque_scale=ts)  # warm-up
+            t_plain, t_ours = [], []
+            for _ in range(repeats):  # interleaved
+                t_plain += _time_set(plain_epsilon, w, 1)
+                t_ours += _time_set(
+                    lambda pn: epsilon(pn[0], pn[1], center=center, torque_scale=ts), g, 1
+                )
+            mp, mo = float(np.median(t_plain)), float(np.median(t_ours))
+            entry[label] = {
+                "grasps_timed": int(len(sel)),
+                "plain_convexhull_ms": mp,
+                "plain_spread_ms": [float(min(t_plain)), float(max(t_plain))],
+                "epsilon_ms": mo,
+                "epsilon_spread_ms": [float(min(t_ours)), float(max(t_ours))],
+                "speedup": mp / mo,
+            }
+        results[f"{n_contacts}_contacts"] = entry
+    return {"method": "median of interleaved repeats, ms per call, same wrenches", **results}
+
+
+def _barrett_cage_setup(n, seed):
+    """n noise variations of a Barrett power grasp of sphere-s (every variation closes
+    onto the object) -- the auto-grasp / expected-epsilon workload."""
+    import nearcontact as nc
+    from nearcontact.conventions import invert_transform, make_transform
+    from nearcontact.grasp.noise import NoiseModel
+
+    hand = nc.load_hand("barrett")
+    obj = nc.prepare_object("sphere-s")
+    T0 = invert_transform(make_transform(None, [0.0, 0.0, 0.05]))
+    m = NoiseModel.for_hand("barrett", n_translations=20, n_orientations=max(n // 20, 1), n_joint=0)
+    T, q = m.sample(T0, hand.open_configuration(), np.random.default_rng(seed), hand.dof_limits)
+    return hand, obj, T0, T[:n], q[:n]
+
+
+def bench_autograsp(quick: bool = False, seed: int = 0) -> dict:
+    """Batched Barrett auto-grasp throughput (closings/s), target >= 2,000 on 2 cores.
+
+    Method: 2,000 (quick: 400) seeded noise variations (paper noise model, Barrett
+    sigmas) of a power grasp of sphere-s, closed in one batch by ``close_hand`` with
+    the default contact merging and without trajectory recording; warm-up call first
+    (JIT, cached link/object structures), then the median of ``repeat`` runs.
+    """
+    from nearcontact.grasp.closing import close_hand
+
+    n = 400 if quick else 2000
+    hand, obj, _, T, q = _barrett_cage_setup(n, seed)
+    close_hand(hand, obj, T[:20], q[:20])  # warm-up: JIT + cached structures
+    walls, cpus, res = [], [], None
+    for _ in range(2 if quick else 3):
+        c0, t0 = time.process_time(), time.perf_counter()
+        res = close_hand(hand, obj, T, q, record_trajectory=False)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    walls.sort()
+    med = walls[len(walls) // 2]
+    n_contact = int(np.sum([len(c) > 0 for c in res.contacts]))
+    return {
+        "method": "median wall time of repeated batched close_hand calls after a warm-up",
+        "hand": "barrett",
+        "object": "sphere-s",
+        "n_grasps": n,
+        "median_s": med,
+        "spread_s": [walls[0], walls[-1]],
+        "cpu_s_median": sorted(cpus)[len(cpus) // 2],
+        "closings_per_s": n / med,
+        "target_closings_per_s": 2000,
+        "iterations": int(res.n_iterations),
+        "grasps_with_contacts": n_contact,
+    }
+
+
+def bench_expected_epsilon(quick: bool = False, seed: int = 0) -> dict:
+    """Expected epsilon over the paper's 1,430 variations of one Barrett grasp, target
+    <= 5 s (closing + epsilon of every variation; warm-up on a small noise model)."""
+    from nearcontact.grasp.noise import NoiseModel, expected_epsilon
+
+    hand, obj, T0, _, _ = _barrett_cage_setup(20, seed)
+    small = NoiseModel.for_hand("barrett", n_translations=2, n_orientations=2, n_joint=2)
+    expected_epsilon(hand, obj, T0, noise=small)  # warm-up
+    noise = NoiseModel.for_hand("barrett")
+    if quick:
+        noise = NoiseModel.for_hand("barrett", n_translations=5, n_orientations=16, n_joint=30)
+    times, ee = [], None
+    for _ in range(1 if quick else 3):
+        t0 = time.perf_counter()
+        ee = expected_epsilon(hand, obj, T0, noise=noise, rng=np.random.default_rng(seed))
+        times.append(time.perf_counter() - t0)
+    times.sort()
+    return {
+        "method": "median wall time of expected_epsilon (close all variations + epsilon)",
+        "n_variations": ee.n,
+        "median_s": times[len(times) // 2],
+        "spread_s": [times[0], times[-1]],
+        "target_s": 5.0,
+        "mean_epsilon": ee.mean,
+        "variance": ee.variance,
+        "force_closure": ee.n_force_closure,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer grasps and repeats")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    report = {
+        "benchmark": "grasp",
+        "machine": machine_metadata(),
+        "epsilon": bench_epsilon(quick=args.quick, seed=args.seed),
+        "autograsp": bench_autograsp(quick=args.quick, seed=args.seed),
+        "expected_epsilon": bench_expected_epsilon(quick=args.quick, seed=args.seed),
+    }
+    json.dump(report, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,163 @@
+"""``nearcontact grasp``: close a hand on an object, print contacts and epsilon.
+
+Without ``--pose`` the first nominal grasp (:func:`~nearcontact.grasp.sampling.nominal_grasps`,
+seeded by ``--seed``) is used. ``--noise`` adds the expected epsilon over the paper's
+noise variations (1,430 for the Barrett and Shadow hands, 1,280 for the PR2) with a
+progress bar; ``--png`` draws the closed hand and the contacts (headless, matplotlib Agg).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "grasp",
+        help="close a hand on an object (auto-grasp); print contacts and epsilon",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--hand", default="barrett", help="built-in hand name or a hand file")
+    p.add_argument("--object", default="cylinder-m", help="shape name or mesh file")
+    p.add_argument(
+        "--pose",
+        nargs=6,
+        type=float,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="hand pose in the object frame (metres, radians; R = Rz Ry Rx)",
+    )
+    p.add_argument("--q", nargs="+", type=float, help="pre-shape (one value per DOF)")
+    p.add_argument("--noise", action="store_true", help="also the expected epsilon")
+    p.add_argument("--n-noise", type=int, default=None, help="limit the noise variations")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mu", type=float, default=0.4, help="friction coefficient")
+    p.add_argument("--png", default=None, help="write a picture of the closed grasp")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..conventions import make_transform, rpy_to_matrix
+    from ..errors import ConfigurationError
+    from ..geometry.prepared import prepare_object
+    from ..hands.loading import load_hand
+    from .closing import STOP_REASONS, close_hand
+    from .quality import epsilon
+
+    hand = load_hand(args.hand)
+    obj = prepare_object(args.object)
+    if args.pose is not None:
+        x, y, z, r, p_, yw = args.pose
+        T = make_transform(rpy_to_matrix([r, p_, yw]), [x, y, z])
+        q0 = hand.open_configuration()
+        source = "given pose"
+    else:
+        from .sampling import nominal_grasps
+
+        g = nominal_grasps(hand, obj, 1, np.random.default_rng(args.seed))
+        T, q0 = g.T_object_hand[0], g.q0[0]
+        source = f"nominal grasp (approach {g.approach[0]}, pre-shape {g.preshape[0]})"
+    if args.q is not None:
+        if len(args.q) != hand.n_dof:
+            raise ConfigurationError(
+                f"--q needs {hand.n_dof} values for hand '{hand.name}' "
+                f"({', '.join(hand.dof_names)}), got {len(args.q)}"
+            )
+        q0 = np.asarray(args.q, dtype=float)
+    res = close_hand(hand, obj, T, q0)
+    c = res.contacts[0]
+    print(f"hand {hand.name}, object {obj.name}: {source}")
+    print("pose (object frame):")
+    for row in np.asarray(T):
+        print("  " + " ".join(f"{v: .4f}" for v in row))
+    print("DOF       q0        q_final   stopped")
+    for d, name in enumerate(hand.dof_names):
+        print(
+            f"{name:<9} {q0[d]: .4f}   {res.q[0, d]: .4f}   {STOP_REASONS[res.stop_reason[0, d]]}"
+        )
+    if res.initial_collision[0]:
+        print("warning: the hand starts in collision with the object")
+    print(f"{len(c)} contact(s) (object frame; normals into the object):")
+    for i in range(len(c)):
+        pt, n = c.points[i], c.normals[i]
+        print(
+            f"  {hand.link_names[c.link[i]]:<16} p=({pt[0]: .4f},{pt[1]: .4f},{pt[2]: .4f}) "
+            f"n=({n[0]: .3f},{n[1]: .3f},{n[2]: .3f}) gap={c.distance[i] * 1e3:.3f} mm"
+        )
+    e = epsilon(
+        c.points, c.normals, center=obj.center_of_mass, torque_scale=1.0 / obj.max_radius,
+        mu=args.mu,
+    )  # fmt: skip
+    print(f"epsilon = {e.value:.6f} ({e.reason}: {e.message})")
+    if args.noise:
+        from .noise import NoiseModel, expected_epsilon
+
+        try:
+            noise = NoiseModel.for_hand(hand)
+        except ConfigurationError:
+            noise = NoiseModel()
+        if args.n_noise is not None:
+            k = max(int(args.n_noise), 1)
+            n_t = max(1, min(noise.n_translations, int(math.sqrt(k))))
+            n_o = max(1, k // n_t)
+            noise = NoiseModel(
+                noise.side_range, noise.outward_range, noise.range_fraction,
+                noise.orientation_sigma, n_t, n_o, min(noise.n_joint, k), noise.joint_sigma,
+                noise.hand,
+            )  # fmt: skip
+        ee = expected_epsilon(
+            hand, obj, T, q0, noise=noise, rng=np.random.default_rng(args.seed), mu=args.mu,
+            progress=True,
+        )  # fmt: skip
+        print(
+            f"expected epsilon over {ee.n} variations: mean {ee.mean:.6f}, "
+            f"variance {ee.variance:.3e}, std {ee.std:.6f}, force closure in "
+            f"{ee.n_force_closure}/{ee.n}"
+        )
+    if args.png:
+        _draw(hand, obj, T, res, args.png)
+        print(f"wrote {args.png}")
+    return 0
+
+
+def _draw(hand, obj, T, res, path) -> None:
+    """Closed hand (link meshes), object and contacts, three views, headless."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ..conventions import transform_points
+
+    T_hl = hand.forward_kinematics_joints(res.joint_values[:1])[0]
+    fig = plt.figure(figsize=(12, 4.2))
+    c = res.contacts[0]
+    views = [(20, -60), (90, -90), (0, 0)]
+    for k, (elev, azim) in enumerate(views):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        m = obj.mesh
+        ax.add_collection3d(
+            Poly3DCollection(m.vertices[m.faces], facecolor=(0.6, 0.7, 0.9, 0.35), edgecolor="none")
+        )
+        for li, lk in enumerate(hand.links):
+            if lk.mesh is None:
+                continue
+            v = transform_points(T @ T_hl[li], lk.mesh.vertices)
+            ax.add_collection3d(
+                Poly3DCollection(v[lk.mesh.faces], facecolor=(0.8, 0.5, 0.3, 0.5), edgecolor="none")
+            )
+        if len(c):
+            ax.scatter(*c.points.T, color="k", s=12)
+            ax.quiver(*c.points.T, *(0.015 * c.normals).T, color="r")
+        r = obj.max_radius * 2.2
+        ax.set_xlim(-r, r)
+        ax.set_ylim(-r, r)
+        ax.set_zlim(-r, r)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_title(f"elev {elev}, azim {azim}", fontsize=8)
+    fig.suptitle(f"{hand.name} on {obj.name}: {len(c)} contacts")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,1501 @@
+"""GraspIt!-style auto-grasp: close a hand on an object, batched over many grasps.
+
+Semantics (GraspIt! ``Hand::autoGrasp``)
+    From the pre-shape ``q0`` every DOF with a non-zero closing velocity
+    (:attr:`HandModel.dof_velocities`) moves at that velocity toward the limit it closes
+    to (upper for ``v > 0``, lower for ``v < 0``); all DOFs share one clock, so DOFs
+    with equal ``|v|`` move at equal speeds. A DOF stops when a link it currently moves
+    touches the object (distance <= ``threshold``, GraspIt!'s ``Contact::THRESHOLD``,
+    0.2 mm by default) or when it reaches its limit; the others keep going. Links
+    never move deeper than the threshold into the object.
+
+    Breakaway (``hand.breakaway[d]``, the Barrett fingers): when a link moved by DOF
+    ``d`` touches while ``d`` still drives joints *after* that link (the distal joint of
+    a Barrett finger when the proximal link touches), the joints of ``d`` between the
+    root and that link freeze at their current values and ``d`` keeps closing the
+    remaining joints, which therefore leave the coupling ``value = a q + b`` (reported
+    in :attr:`ClosingResult.joint_values`). When the touching link is moved by the last
+    driven joints of ``d`` (or ``d`` has no breakaway) the DOF stops.
+
+    Links that no closing DOF moves (the palm, the Barrett knuckles with the spread DOF
+    at velocity 0) never stop anything; their contacts at the start are reported
+    (:attr:`ClosingResult.initial_contact`) and enter the contacts. A link that starts
+    deeper than the threshold inside the object flags
+    :attr:`ClosingResult.initial_collision` (GraspIt! would refuse such a pose); its
+    DOFs stop at once.
+
+Method: conservative advancement, exact to the threshold
+    * **Samples.** Each link's collision mesh is represented by points on its surface:
+      its vertices, points every ``EDGE_SPACING`` along its sharp edges (dihedral angle
+      > 30 deg) and a seeded uniform surface sample (one point per ~``SAMPLE_SPACING``
+      squared of area, 200..1000 per link). Points are grouped into spatially compact
+      clusters of ``CLUSTER_SIZE`` (Morton order) with a bounding sphere each.
+    * **Distances.** A point's distance to the object is read from the object's TSDF
+      (trilinear; since the voxel values are exact, the interpolant is within
+      ``eps = sqrt(3)/2 * voxel_size`` of the true distance, so ``tsdf - eps`` is a lower
+      bound) and, inside a band of ``band = eps + 1 mm`` around the surface, computed
+      **exactly** against the mesh: a uniform grid (1 mm cells or coarser for large
+      objects) holds, per cell near the surface, the few triangles that can be closest
+      to any point of the cell (those within ``D(centre) + 2 r`` of the cell centre,
+      ``r`` the half cell diagonal), so a query tests a handful of triangles; the sign
+      comes from the angle-weighted pseudo-normal of the closest feature. Clusters
+      whose bounding sphere is beyond the band are bounded by their centre's distance
+      minus their radius, without touching their points.
+    * **Guard against object features between link samples.** The object's sharp
+      features (vertices with angle defect > 0.2 rad or on sharp edges, and points every
+      ``EDGE_SPACING`` along sharp edges: cube edges and corners, cylinder rims, cone
+      apex) are checked exactly against each nearby link mesh (the same exact grid
+      built on the link mesh); a link's distance is the minimum of its samples'
+      distances and the features' distances.
+    * **Steps.** Per cluster a speed bound ``V`` (metres per unit time) is summed over
+      the moving joints upstream of it: ``|a_j| |v_dof|`` times the cluster's largest
+      distance from the joint axis (parent joint; exact) or from the joint origin
+      bounded by the chain lengths (joints further up). DOFs that share links form one
+      group and advance by the same time step, the smallest ``(d - threshold / 2) / V``
+      over the clusters they move (clamped to the DOF limits), so no sample crosses
+      ``threshold / 2`` in a step; a DOF stops when a link it moves is within
+      ``threshold``. When a link is farther than ``band`` plus its sample spacing the
+      bound also subtracts the spacing, so nothing between samples can cross.
+    * **Contacts.** At the end every link within the threshold reports each of its
+      samples within the threshold (exact closest point on the object, normal into
+      the object: the unit vector from the link point to the closest point, or minus
+      the face normal when touching) and each object feature within the threshold of
+      the link (point = the feature, normal = the link's push direction), merged into
+      patches by :func:`nearcontact.grasp.contacts.merge_patches` unless
+      ``merge_contacts=False`` (the raw points are kept in ``raw_contacts``).
+
+Tolerance
+    Final link distances are exact (float64 point-triangle distances) at the sample
+    points and object features: every stopped link is within ``(0, threshold]`` at
+    its samples. Between samples the link surface can come closer than the samples
+    say only by the sagitta of the object's curvature over the sample spacing,
+    ``s^2 / (8 R)`` (0.06 mm for a 3 mm spacing on a 20 mm radius), which is below
+    ``threshold / 2`` for the shape library.
+
+Limits
+    Hand self-collision (finger-finger, finger-palm) is not checked. Objects are fixed
+    (no push, as in the paper). Smooth object bulges narrower than the link sample
+    spacing are not guarded. Object features deeper than ``band`` inside a link at the
+    start are not seen by the guard (only by the link samples). ``near_contact_gap``
+    beyond ``band`` is judged on TSDF lower bounds (within ``eps``).
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from numba import njit, prange
+
+from ..conventions import CONTACT_THRESHOLD, as_transforms
+from ..errors import ConfigurationError, GraspError, InputShapeError
+
+__all__ = ["ClosingResult", "close_hand", "link_distances", "STOP_REASONS"]
+
+#: Reasons a DOF stopped (``ClosingResult.stop_reason`` codes index this tuple).
+STOP_REASONS = ("max_steps", "contact", "limit", "static")
+_MAX_STEPS, _CONTACT, _LIMIT, _STATIC = 0, 1, 2, 3
+
+SAMPLE_SPACING = 0.003  #: target spacing of the random link surface samples (m)
+EDGE_SPACING = 0.002  #: spacing of the samples along sharp edges (m)
+CLUSTER_SIZE = 8  #: link samples per bounding-sphere cluster
+SHARP_ANGLE = math.radians(30.0)  #: dihedral angle above which an edge is sharp
+SHARP_DEFECT = 0.2  #: angle defect (rad) above which a vertex is a feature
+EXACT_CELL = 0.001  #: cell of the exact-distance grid (m), grown for large meshes
+MAX_EXACT_CELLS = 4_000_000
+BAND_MARGIN = 0.001  #: band = eps + BAND_MARGIN (m)
+SAMPLE_SEED = 20240611  #: seed of the link surface sampling (deterministic)
+
+
+# =========================================================================== kernels
+@njit(cache=True, inline="always")
+def _closest_tri(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p (Ericson 5.1.5) and its region.
+
+    Region: 0 face, 1/2/3 vertex a/b/c, 4 edge ab, 5 edge bc, 6 edge ca.
+    """
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 1
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        den = d1 - d3
+        v = d1 / den if den != 0.0 else 0.0
+        return ax + v * abx, ay + v * aby, az + v * abz, 4
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 3
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        den = d2 - d6
+        w = d2 / den if den != 0.0 else 0.0
+        return ax + w * acx, ay + w * acy, az + w * acz, 6
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        den = (d4 - d3) + (d5 - d6)
+        w = (d4 - d3) / den if den != 0.0 else 0.0
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 5
+    s = va + vb + vc
+    if s <= 0.0:
+        return ax, ay, az, 1
+    v = vb / s
+    w = vc / s
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0
+
+
+@njit(cache=True, inline="always")
+def _tri_d2(px, py, pz, V, F, t):
+    a = F[t, 0]
+    b = F[t, 1]
+    c = F[t, 2]
+    qx, qy, qz, _ = _closest_tri(
+        px, py, pz, V[a, 0], V[a, 1], V[a, 2], V[b, 0], V[b, 1], V[b, 2], V[c, 0], V[c, 1], V[c, 2]
+    )
+    return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+
+
+@njit(cache=True)
+def _grid_min_d2(V, F, lo, c, nx, ny, nz, delta, cellD2):
+    """Per cell the squared distance of its centre to the nearest triangle within delta."""
+    for t in range(F.shape[0]):
+        mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
+        mn1 = min(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) - delta
+        mn2 = min(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) - delta
+        mx0 = max(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) + delta
+        mx1 = max(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) + delta
+        mx2 = max(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) + delta
+        i0 = max(int(math.floor((mn0 - lo[0]) / c)), 0)
+        j0 = max(int(math.floor((mn1 - lo[1]) / c)), 0)
+        k0 = max(int(math.floor((mn2 - lo[2]) / c)), 0)
+        i1 = min(int(math.floor((mx0 - lo[0]) / c)), nx - 1)
+        j1 = min(int(math.floor((mx1 - lo[1]) / c)), ny - 1)
+        k1 = min(int(math.floor((mx2 - lo[2]) / c)), nz - 1)
+        for i in range(i0, i1 + 1):
+            x = lo[0] + (i + 0.5) * c
+            for j in range(j0, j1 + 1):
+                y = lo[1] + (j + 0.5) * c
+                for k in range(k0, k1 + 1):
+                    z = lo[2] + (k + 0.5) * c
+                    d2 = _tri_d2(x, y, z, V, F, t)
+                    cid = (i * ny + j) * nz + k
+                    if d2 < cellD2[cid]:
+                        cellD2[cid] = d2
+
+
+@njit(cache=True)
+def _grid_fill(V, F, lo, c, nx, ny, nz, delta, r, limit, cellD2, counts, starts, tris, fill):
+    """Count (fill=False) or store (fill=True) the candidate triangles of each cell."""
+    for t in range(F.shape[0]):
+        mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
+        mn1 = min(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) - delta
+        mn2 = min(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) - delta
+        mx0 = max(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) + delta
+        mx1 = max(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) + delta
+        mx2 = max(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) + delta
+        i0 = max(int(math.floor((mn0 - lo[0]) / c)), 0)
+        j0 = max(int(math.floor((mn1 - lo[1]) / c)), 0)
+        k0 = max(int(math.floor((mn2 - lo[2]) / c)), 0)
+        i1 = min(int(math.floor((mx0 - lo[0]) / c)), nx - 1)
+        j1 = min(int(math.floor((mx1 - lo[1]) / c)), ny - 1)
+        k1 = min(int(math.floor((mx2 - lo[2]) / c)), nz - 1)
+        for i in range(i0, i1 + 1):
+            x = lo[0] + (i + 0.5) * c
+            for j in range(j0, j1 + 1):
+                y = lo[1] + (j + 0.5) * c
+                for k in range(k0, k1 + 1):
+                    z = lo[2] + (k + 0.5) * c
+                    cid = (i * ny + j) * nz + k
+                    D = math.sqrt(cellD2[cid])
+                    if D > limit:
+                        continue
+                    d = math.sqrt(_tri_d2(x, y, z, V, F, t))
+                    if d <= D + 2.0 * r:
+                        if fill:
+                            tris[starts[cid] + counts[cid]] = t
+                        counts[cid] += 1
+
+
+@njit(cache=True, inline="always")
+def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, V, F, fn, en, vn):
+    """Exact signed distance via the candidate grid.
+
+    Returns (found, d, qx, qy, qz, tri); found is False when the point's cell holds no
+    candidates (the point is then farther than the band from the surface).
+    """
+    i = int(math.floor((px - lo[0]) * inv_c))
+    j = int(math.floor((py - lo[1]) * inv_c))
+    k = int(math.floor((pz - lo[2]) * inv_c))
+    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return False, 0.0, 0.0, 0.0, 0.0, -1
+    cid = cell_base + (i * dims[1] + j) * dims[2] + k
+    s = cstart[cid]
+    e = cstart[cid + 1]
+    if e == s:
+        return False, 0.0, 0.0, 0.0, 0.0, -1
+    best = np.inf
+    bx = 0.0
+    by = 0.0
+    bz = 0.0
+    bt = -1
+    breg = 0
+    for m in range(s, e):
+        t = ctris[m]
+        a = F[t, 0]
+        b = F[t, 1]
+        c = F[t, 2]
+        qx, qy, qz, reg = _closest_tri(
+            px, py, pz, V[a, 0], V[a, 1], V[a, 2], V[b, 0], V[b, 1], V[b, 2],
+            V[c, 0], V[c, 1], V[c, 2],
+        )  # fmt: skip
+        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+        if d2 < best:
+            best = d2
+            bx = qx
+            by = qy
+            bz = qz
+            bt = t
+            breg = reg
+    if breg == 0:
+        nx_, ny_, nz_ = fn[bt, 0], fn[bt, 1], fn[bt, 2]
+    elif breg <= 3:
+        v = F[bt, breg - 1]
+        nx_, ny_, nz_ = vn[v, 0], vn[v, 1], vn[v, 2]
+    else:
+        ee = breg - 4
+        nx_, ny_, nz_ = en[bt, ee, 0], en[bt, ee, 1], en[bt, ee, 2]
+    d = math.sqrt(best)
+    if (px - bx) * nx_ + (py - by) * ny_ + (pz - bz) * nz_ < 0.0:
+        d = -d
+    return True, d, bx, by, bz, bt
+
+
+@njit(cache=True, inline="always")
+def _tsdf(px, py, pz, tv, to, tinv_h):
+    nx, ny, nz = tv.shape
+    fx = (px - to[0]) * tinv_h
+    fy = (py - to[1]) * tinv_h
+    fz = (pz - to[2]) * tinv_h
+    fx = min(max(fx, 0.0), nx - 1.0)
+    fy = min(max(fy, 0.0), ny - 1.0)
+    fz = min(max(fz, 0.0), nz - 1.0)
+    i = min(int(fx), nx - 2)
+    j = min(int(fy), ny - 2)
+    k = min(int(fz), nz - 2)
+    tx = fx - i
+    ty = fy - j
+    tz = fz - k
+    c00 = tv[i, j, k] * (1.0 - tz) + tv[i, j, k + 1] * tz
+    c01 = tv[i, j + 1, k] * (1.0 - tz) + tv[i, j + 1, k + 1] * tz
+    c10 = tv[i + 1, j, k] * (1.0 - tz) + tv[i + 1, j, k + 1] * tz
+    c11 = tv[i + 1, j + 1, k] * (1.0 - tz) + tv[i + 1, j + 1, k + 1] * tz
+    c0 = c00 * (1.0 - ty) + c01 * ty
+    c1 = c10 * (1.0 - ty) + c11 * ty
+    return c0 * (1.0 - tx) + c1 * tx
+
+
+@njit(cache=True, inline="always")
+def _aabb_dist(px, py, pz, lo, hi):
+    dx = max(lo[0] - px, 0.0, px - hi[0])
+    dy = max(lo[1] - py, 0.0, py - hi[1])
+    dz = max(lo[2] - pz, 0.0, pz - hi[2])
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, inline="always")
+def _coarse_lb(px, py, pz, alo, ahi, tv, to, tinv_h, eps):
+    a = _aabb_dist(px, py, pz, alo, ahi)
+    s = _tsdf(px, py, pz, tv, to, tinv_h) - eps
+    return max(a, s)
+
+
+@njit(cache=True, inline="always")
+def _point_lb(
+    px, py, pz, alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, V, F, fn, en, vn
+):  # noqa: E501
+    """Lower bound of the signed distance of p to the object; exact within the band."""
+    a = _aabb_dist(px, py, pz, alo, ahi)
+    s = _tsdf(px, py, pz, tv, to, tinv_h)
+    if a > band or s - eps > band:
+        return max(a, s - eps)
+    found, d, _, _, _, _ = _exact(px, py, pz, glo, ginv, gdims, 0, gst, gtr, V, F, fn, en, vn)
+    if found:
+        return d
+    if s > 0.0:
+        return max(s - eps, band, a)
+    return min(s - eps, -band)
+
+
+@njit(cache=True, parallel=True)
+def _distance_kernel(
+    T_oh, T_hl, link_on, Vc, Vlink,
+    pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, LV, LF, lfn, len_, lvn,
+    half_thr, scratch, out_d, out_tau,
+):  # fmt: skip
+    """Per (grasp, link): distance lower bound (exact near contact) and safe time step."""
+    B = T_oh.shape[0]
+    L = link_on.shape[1]
+    nf = feats.shape[0]
+    for b in prange(B):
+        for li in range(L):
+            out_d[b, li] = np.inf
+            out_tau[b, li] = np.inf
+            if not link_on[b, li]:
+                continue
+            # T = T_oh[b] @ T_hl[b, li]  (3 x 4)
+            T = np.empty((3, 4))
+            for r in range(3):
+                for cc in range(4):
+                    acc = 0.0
+                    for m in range(4):
+                        acc += T_oh[b, r, m] * T_hl[b, li, m, cc]
+                    T[r, cc] = acc
+            dmin = np.inf
+            for k in range(link_cl[li], link_cl[li + 1]):
+                c0 = cl_center[k, 0]
+                c1 = cl_center[k, 1]
+                c2 = cl_center[k, 2]
+                x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
+                y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
+                z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
+                lbc = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k]
+                if lbc > band:
+                    dk = lbc
+                else:
+                    dk = np.inf
+                    for m in range(cl_start[k], cl_start[k + 1]):
+                        p0 = pts[m, 0]
+                        p1 = pts[m, 1]
+                        p2 = pts[m, 2]
+                        x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
+                        y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
+                        z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
+                        d = _point_lb(
+                            x, y, z, alo, ahi, tv, to, tinv_h, eps, band,
+                            glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
+                        )  # fmt: skip
+                        if d < dk:
+                            dk = d
+                scratch[b, k] = dk
+                if dk < dmin:
+                    dmin = dk
+            guard = dmin < band + spacing[li]
+            dg = np.inf  # nearest object feature found within the band
+            if guard and nf > 0 and l_has[li]:
+                # inverse of T: R^T, -R^T t
+                for f in range(nf):
+                    f0 = feats[f, 0] - T[0, 3]
+                    f1 = feats[f, 1] - T[1, 3]
+                    f2 = feats[f, 2] - T[2, 3]
+                    x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
+                    y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
+                    z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
+                    if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > band:
+                        continue
+                    found, d, _, _, _, _ = _exact(
+                        x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
+                        lst, ltr, LV, LF, lfn, len_, lvn,
+                    )  # fmt: skip
+                    if found and d < dg:
+                        dg = d
+            out_d[b, li] = min(dmin, dg)
+            tau = np.inf
+            sub = 0.0 if guard else spacing[li]
+            for k in range(link_cl[li], link_cl[li + 1]):
+                v = Vc[b, k]
+                if v > 0.0:
+                    tk = (scratch[b, k] - sub - half_thr) / v
+                    if tk < tau:
+                        tau = tk
+            if guard and Vlink[b, li] > 0.0:
+                # features not found are beyond the band: bound them by the band
+                tk = (min(dg, band) - half_thr) / Vlink[b, li]
+                if tk < tau:
+                    tau = tk
+            out_tau[b, li] = tau
+
+
+@njit(cache=True, parallel=True)
+def _contact_kernel(
+    pairs, T_oh, T_hl, pts, link_pt, alo, ahi, tv, to, tinv_h, eps, band,
+    glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, LV, LF, lfn, len_, lvn,
+    thr, counts, offsets, out, fill,
+):  # fmt: skip
+    """Contacts of (grasp, link) pairs: count (fill=False) or write rows of
+    ``out`` = [px, py, pz, nx, ny, nz, distance] (fill=True)."""
+    n_pairs = pairs.shape[0]
+    nf = feats.shape[0]
+    for q in prange(n_pairs):
+        b = pairs[q, 0]
+        li = pairs[q, 1]
+        T = np.empty((3, 4))
+        for r in range(3):
+            for cc in range(4):
+                acc = 0.0
+                for m in range(4):
+                    acc += T_oh[b, r, m] * T_hl[b, li, m, cc]
+                T[r, cc] = acc
+        cnt = 0
+        for m in range(link_pt[li], link_pt[li + 1]):
+            p0 = pts[m, 0]
+            p1 = pts[m, 1]
+            p2 = pts[m, 2]
+            x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
+            y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
+            z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
+            found, d, qx, qy, qz, t = _exact(
+                x, y, z, glo, ginv, gdims, 0, gst, gtr, V, F, fn, en, vn
+            )
+            if not found or d > thr:
+                continue
+            if fill:
+                row = offsets[q] + cnt
+                dx = qx - x
+                dy = qy - y
+                dz = qz - z
+                nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if nrm > 1e-7:
+                    sg = 1.0 if d >= 0.0 else -1.0
+                    out[row, 3] = sg * dx / nrm
+                    out[row, 4] = sg * dy / nrm
+                    out[row, 5] = sg * dz / nrm
+                else:
+                    out[row, 3] = -fn[t, 0]
+                    out[row, 4] = -fn[t, 1]
+                    out[row, 5] = -fn[t, 2]
+                out[row, 0] = qx
+                out[row, 1] = qy
+                out[row, 2] = qz
+                out[row, 6] = d
+            cnt += 1
+        if nf > 0 and l_has[li]:
+            for f in range(nf):
+                f0 = feats[f, 0] - T[0, 3]
+                f1 = feats[f, 1] - T[1, 3]
+                f2 = feats[f, 2] - T[2, 3]
+                x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
+                y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
+                z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
+                if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > thr:
+                    continue
+                found, d, qx, qy, qz, t = _exact(
+                    x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
+                    lst, ltr, LV, LF, lfn, len_, lvn,
+                )  # fmt: skip
+                if not found or d > thr:
+                    continue
+                if fill:
+                    row = offsets[q] + cnt
+                    dx = x - qx
+                    dy = y - qy
+                    dz = z - qz
+                    nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if nrm > 1e-7:
+                        sg = 1.0 if d >= 0.0 else -1.0
+                        nl0 = sg * dx / nrm
+                        nl1 = sg * dy / nrm
+                        nl2 = sg * dz / nrm
+                    else:
+                        nl0 = lfn[t, 0]
+                        nl1 = lfn[t, 1]
+                        nl2 = lfn[t, 2]
+                    out[row, 0] = feats[f, 0]
+                    out[row, 1] = feats[f, 1]
+                    out[row, 2] = feats[f, 2]
+                    out[row, 3] = T[0, 0] * nl0 + T[0, 1] * nl1 + T[0, 2] * nl2
+                    out[row, 4] = T[1, 0] * nl0 + T[1, 1] * nl1 + T[1, 2] * nl2
+                    out[row, 5] = T[2, 0] * nl0 + T[2, 1] * nl1 + T[2, 2] * nl2
+                    out[row, 6] = d
+                cnt += 1
+        if not fill:
+            counts[q] = cnt
+
+
+@njit(cache=True, parallel=True)
+def _merge_kernel(rows, links, starts, r2, cos_max, labels, n_patch):
+    """Patch labels per grasp: merge_patches' rule (contacts.py), rows sorted by link."""
+    B = starts.shape[0] - 1
+    for b in prange(B):
+        s = starts[b]
+        n = starts[b + 1] - s
+        parent = np.arange(n)
+        for i in range(n):
+            for j in range(i + 1, n):
+                if links[s + i] != links[s + j]:
+                    continue
+                d2 = 0.0
+                dot = 0.0
+                for a in range(3):
+                    d2 += (rows[s + i, a] - rows[s + j, a]) ** 2
+                    dot += rows[s + i, 3 + a] * rows[s + j, 3 + a]
+                if d2 > r2 or dot < cos_max:
+                    continue
+                ri = i
+                while parent[ri] != ri:
+                    ri = parent[ri]
+                rj = j
+                while parent[rj] != rj:
+                    rj = parent[rj]
+                if ri != rj:
+                    if ri < rj:
+                        parent[rj] = ri
+                    else:
+                        parent[ri] = rj
+        lab = np.full(n, -1, np.int64)
+        nxt = 0
+        for i in range(n):
+            r = i
+            while parent[r] != r:
+                r = parent[r]
+            if lab[r] < 0:
+                lab[r] = nxt
+                nxt += 1
+            labels[s + i] = lab[r]
+        n_patch[b] = nxt
+
+
+@njit(cache=True, parallel=True)
+def _patch_kernel(rows, links, starts, labels, pstarts, out, out_link):
+    """Patch point (centroid on the nearest member's tangent plane), normal, min distance."""
+    B = starts.shape[0] - 1
+    for b in prange(B):
+        s = starts[b]
+        n = starts[b + 1] - s
+        npb = pstarts[b + 1] - pstarts[b]
+        if npb == 0:
+            continue
+        acc = np.zeros((npb, 7))
+        cnt = np.zeros(npb)
+        for i in range(n):
+            k = labels[s + i]
+            for a in range(6):
+                acc[k, a] += rows[s + i, a]
+            if cnt[k] == 0 or rows[s + i, 6] < acc[k, 6]:
+                acc[k, 6] = rows[s + i, 6]
+            cnt[k] += 1
+            out_link[pstarts[b] + k] = links[s + i]
+        best = np.full(npb, np.inf)
+        near = np.zeros(npb, np.int64)
+        for i in range(n):
+            k = labels[s + i]
+            d2 = 0.0
+            for a in range(3):
+                d2 += (rows[s + i, a] - acc[k, a] / cnt[k]) ** 2
+            if d2 < best[k]:
+                best[k] = d2
+                near[k] = s + i
+        for k in range(npb):
+            o = pstarts[b] + k
+            c0 = acc[k, 0] / cnt[k]
+            c1 = acc[k, 1] / cnt[k]
+            c2 = acc[k, 2] / cnt[k]
+            m0 = acc[k, 3] / cnt[k]
+            m1 = acc[k, 4] / cnt[k]
+            m2 = acc[k, 5] / cnt[k]
+            ln = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            if ln > 1e-9:
+                m0 /= ln
+                m1 /= ln
+                m2 /= ln
+            else:
+                m0 = rows[near[k], 3]
+                m1 = rows[near[k], 4]
+                m2 = rows[near[k], 5]
+            h = (
+                (c0 - rows[near[k], 0]) * m0
+                + (c1 - rows[near[k], 1]) * m1
+                + (c2 - rows[near[k], 2]) * m2
+            )
+            out[o, 0] = c0 - h * m0
+            out[o, 1] = c1 - h * m1
+            out[o, 2] = c2 - h * m2
+            out[o, 3] = m0
+            out[o, 4] = m1
+            out[o, 5] = m2
+            out[o, 6] = acc[k, 6]
+
+
+def merge_contact_rows(rows, links, starts, radius, max_angle=math.pi / 3):
+    """Batched :func:`~nearcontact.grasp.contacts.merge_patches` (same rule, no mesh).
+
+    ``rows`` (N, 7) = points, normals, distance of all grasps' contacts, grouped by grasp
+    (``starts`` (B + 1,) offsets) and, within a grasp, sorted by ``links`` (N,).
+    Returns ``(patch_rows (P, 7), patch_links (P,), patch_starts (B + 1,))``.
+    """
+    N = len(rows)
+    labels = np.zeros(N, np.int64)
+    n_patch = np.zeros(len(starts) - 1, np.int64)
+    cos_max = math.cos(max_angle) - 1e-12
+    _merge_kernel(rows, links, starts, float(radius) ** 2, cos_max, labels, n_patch)
+    pstarts = np.zeros(len(starts), np.int64)
+    pstarts[1:] = np.cumsum(n_patch)
+    out = np.zeros((int(pstarts[-1]), 7))
+    out_link = np.zeros(int(pstarts[-1]), np.int64)
+    _patch_kernel(rows, links, starts, labels, pstarts, out, out_link)
+    return out, out_link, pstarts
+
+
+# ====================================================================== exact grid
+class _MeshIndex:
+    """Exact signed point-to-mesh distance near the surface (see the module docstring)."""
+
+    def __init__(self, mesh: trimesh.Trimesh, band: float):
+        V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        fn = np.ascontiguousarray(mesh.face_normals, dtype=np.float64)
+        # edge pseudo-normals: sum of the two adjacent face normals
+        fue = np.asarray(mesh.faces_unique_edges)
+        eun = np.zeros((len(mesh.edges_unique), 3))
+        np.add.at(eun, fue.ravel(), np.repeat(fn, 3, axis=0))
+        en = np.ascontiguousarray(eun[fue])  # (F, 3, 3): edges (v0v1, v1v2, v2v0)
+        vn = np.zeros((len(V), 3))
+        np.add.at(vn, F.ravel(), (fn[:, None, :] * mesh.face_angles[:, :, None]).reshape(-1, 3))
+        lo_m, hi_m = V.min(axis=0), V.max(axis=0)
+        ext = hi_m - lo_m
+        c = EXACT_CELL
+        for _ in range(60):
+            r = c * math.sqrt(3.0) / 2.0
+            margin = band + 3.0 * r + c
+            dims = np.ceil((ext + 2 * margin) / c).astype(np.int64) + 1
+            if int(np.prod(dims)) <= MAX_EXACT_CELLS:
+                break
+            c *= 1.25
+        r = c * math.sqrt(3.0) / 2.0
+        delta = band + 3.0 * r
+        lo = lo_m - margin
+        n = int(np.prod(dims))
+        cellD2 = np.full(n, np.inf)
+        _grid_min_d2(V, F, lo, c, int(dims[0]), int(dims[1]), int(dims[2]), delta, cellD2)
+        counts = np.zeros(n, np.int64)
+        starts = np.zeros(n + 1, np.int64)
+        dummy = np.zeros(1, np.int64)
+        limit = band + r
+        args = (V, F, lo, c, int(dims[0]), int(dims[1]), int(dims[2]), delta, r, limit, cellD2)
+        _grid_fill(*args, counts, starts, dummy, False)
+        starts[1:] = np.cumsum(counts)
+        tris = np.zeros(max(int(starts[-1]), 1), np.int64)
+        counts[:] = 0
+        _grid_fill(*args, counts, starts, tris, True)
+        self.V, self.F, self.fn, self.en, self.vn = V, F, fn, en, vn
+        self.lo, self.inv_c, self.cell, self.dims = lo, 1.0 / c, c, dims
+        self.starts, self.tris = starts, tris
+        self.band = band
+        self.aabb = np.stack([lo_m, hi_m])
+
+    def query(self, points):
+        """Exact signed distances ``(n,)`` (NaN where farther than the band) -- for tests."""
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        return _query_many(
+            p, self.lo, self.inv_c, self.dims, self.starts, self.tris,
+            self.V, self.F, self.fn, self.en, self.vn,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _query_many(p, lo, inv_c, dims, st, tr, V, F, fn, en, vn):
+    out = np.empty(p.shape[0])
+    for i in prange(p.shape[0]):
+        found, d, _, _, _, _ = _exact(
+            p[i, 0], p[i, 1], p[i, 2], lo, inv_c, dims, 0, st, tr, V, F, fn, en, vn
+        )
+        out[i] = d if found else np.nan
+    return out
+
+
+def _sharp_features(mesh: trimesh.Trimesh, spacing: float):
+    """Feature points of a mesh: vertices on sharp edges or with a large angle defect,
+    and points every ``spacing`` along sharp edges. ``(n, 3)``."""
+    angles = mesh.face_adjacency_angles
+    sharp = mesh.face_adjacency_edges[angles > SHARP_ANGLE]
+    V = mesh.vertices
+    verts = set(np.unique(sharp).tolist())
+    defects = np.abs(mesh.vertex_defects)
+    verts.update(np.nonzero(defects > SHARP_DEFECT)[0].tolist())
+    out = [V[sorted(verts)]] if verts else [np.zeros((0, 3))]
+    for a, b in sharp:
+        L = float(np.linalg.norm(V[b] - V[a]))
+        n = int(L // spacing)
+        if n >= 1:
+            t = (np.arange(1, n + 1) / (n + 1))[:, None]
+            out.append(V[a] + t * (V[b] - V[a]))
+    return np.ascontiguousarray(np.concatenate(out), dtype=np.float64)
+
+
+# ===================================================================== preparation
+class _ObjectGeometry:
+    def __init__(self, prepared):
+        sdf = prepared.sdf
+        self.prepared = prepared
+        self.eps = math.sqrt(3.0) / 2.0 * float(sdf.voxel_size) + 1e-6
+        self.band = self.eps + BAND_MARGIN
+        self.index = _MeshIndex(prepared.mesh, self.band)
+        self.features = _sharp_features(prepared.mesh, EDGE_SPACING)
+        self.tv = np.ascontiguousarray(sdf.values, dtype=np.float32)
+        self.to = np.asarray(sdf.origin, dtype=np.float64)
+        self.tinv_h = 1.0 / float(sdf.voxel_size)
+
+    def args(self):
+        ix = self.index
+        return (
+            ix.aabb[0], ix.aabb[1], self.tv, self.to, self.tinv_h, self.eps, self.band,
+            ix.lo, ix.inv_c, ix.dims, ix.starts, ix.tris, ix.V, ix.F, ix.fn, ix.en, ix.vn,
+        )  # fmt: skip
+
+
+def _morton_order(p: np.ndarray) -> np.ndarray:
+    lo = p.min(axis=0)
+    span = max(float((p.max(axis=0) - lo).max()), 1e-12)
+    q = np.clip(((p - lo) / span * 1023).astype(np.int64), 0, 1023)
+    code = np.zeros(len(p), np.int64)
+    for bit in range(10):
+        for ax in range(3):
+            code |= ((q[:, ax] >> bit) & 1) << (3 * bit + ax)
+    return np.argsort(code, kind="stable")
+
+
+class _HandGeometry:
+    """Link samples, clusters, speed bounds and link exact grids of one hand."""
+
+    def __init__(self, hand, band: float):
+        self.hand = hand
+        L = hand.n_links
+        J = hand.n_joints
+        D = hand.n_dof
+        link_names = hand.link_names
+        lidx = {n: i for i, n in enumerate(link_names)}
+        joints = hand.joints
+        self.jdof = np.array([j.dof if j.type != "fixed" else -1 for j in joints], np.int64)
+        self.jmult = np.array([j.multiplier for j in joints])
+        self.joff = np.array([j.offset for j in joints])
+        self.jlo = np.array([j.lower for j in joints])
+        self.jhi = np.array([j.upper for j in joints])
+        self.jtype = [j.type for j in joints]
+        parent_joint = {}  # link index -> joint index
+        for k, j in enumerate(joints):
+            parent_joint[lidx[j.child]] = k
+        self.jparent = np.array([lidx[j.parent] for j in joints], np.int64)
+        self.jchild = np.array([lidx[j.child] for j in joints], np.int64)
+        # U[j, l]: joint j is an ancestor of (or the parent joint of) link l
+        U = np.zeros((J, L), bool)
+        chains = {}
+        for li in range(L):
+            chain = []
+            cur = li
+            while cur in parent_joint:
+                k = parent_joint[cur]
+                chain.append(k)
+                cur = int(self.jparent[k])
+            chains[li] = chain  # from the link's parent joint up to the root
+            U[chain, li] = True
+        self.U = U
+        # ---- samples per link
+        pts, link_pt, cl_start, cl_center, cl_radius, link_cl, cl_link = (
+            [],
+            [0],
+            [0],
+            [],
+            [],
+            [0],
+            [],
+        )
+        spacing = np.zeros(L)
+        has_mesh = np.zeros(L, bool)
+        self.link_meshes = []
+        for li, lk in enumerate(hand.links):
+            mesh = lk.mesh
+            self.link_meshes.append(mesh)
+            if mesh is None or len(mesh.faces) == 0:
+                link_pt.append(link_pt[-1])
+                link_cl.append(link_cl[-1])
+                continue
+            has_mesh[li] = True
+            area = float(mesh.area)
+            n = int(np.clip(area / SAMPLE_SPACING**2, 200, 1000))
+            rng_seed = SAMPLE_SEED + li
+            s, _ = trimesh.sample.sample_surface(mesh, n, seed=rng_seed)
+            feats = _sharp_features(mesh, EDGE_SPACING)
+            p = np.concatenate([np.asarray(mesh.vertices), feats, s])
+            p = np.unique(np.round(p, 12), axis=0)
+            p = p[_morton_order(p)]
+            spacing[li] = 1.5 * math.sqrt(area / len(p)) + 1e-4
+            base = sum(len(x) for x in pts)
+            for c0 in range(0, len(p), CLUSTER_SIZE):
+                chunk = p[c0 : c0 + CLUSTER_SIZE]
+                ctr = 0.5 * (chunk.min(axis=0) + chunk.max(axis=0))
+                cl_center.append(ctr)
+                cl_radius.append(float(np.linalg.norm(chunk - ctr, axis=1).max()))
+                cl_start.append(base + c0 + len(chunk))
+                cl_link.append(li)
+            pts.append(p)
+            link_pt.append(link_pt[-1] + len(p))
+            link_cl.append(len(cl_center))
+        self.pts = np.ascontiguousarray(np.concatenate(pts) if pts else np.zeros((0, 3)))
+        self.link_pt = np.asarray(link_pt, np.int64)
+        self.cl_start = np.asarray(cl_start, np.int64)
+        self.cl_center = np.ascontiguousarray(np.asarray(cl_center).reshape(-1, 3))
+        self.cl_radius = np.asarray(cl_radius, np.float64)
+        self.link_cl = np.asarray(link_cl, np.int64)
+        self.cl_link = np.asarray(cl_link, np.int64)
+        self.spacing = spacing
+        self.has_mesh = has_mesh
+        K = len(self.cl_radius)
+        # ---- speed bounds R[j, k]: metres per unit joint velocity, times |multiplier|
+        # chain length bound from a joint's child frame down to link li
+        R = np.zeros((J, K))
+        for k in range(K):
+            li = int(self.cl_link[k])
+            c = self.cl_center[k]
+            pk = self.pts[self.cl_start[k] : self.cl_start[k + 1]]
+            reach = float(np.linalg.norm(pk, axis=1).max())  # from the link frame origin
+            chain = chains[li]
+            acc = reach
+            for pos, jk in enumerate(chain):
+                jt = self.jtype[jk]
+                if pos > 0:
+                    # add the translation of the joint below (chain[pos-1]) in jk's child frame
+                    below = chain[pos - 1]
+                    acc += float(np.linalg.norm(joints[below].origin[:3, 3]))
+                    if self.jtype[below] == "prismatic":
+                        acc += max(abs(self.jlo[below]), abs(self.jhi[below]))
+                if jt == "fixed" or self.jdof[jk] < 0:
+                    continue
+                if jt == "prismatic":
+                    speed = 1.0
+                elif pos == 0:
+                    a = np.asarray(joints[jk].axis, float)
+                    a = a / np.linalg.norm(a)
+                    speed = float(np.linalg.norm(np.cross(a, pk), axis=1).max())
+                else:
+                    speed = acc
+                R[jk, k] = speed  # times |a_j| |v| at run time
+            del c
+        self.R = R
+        # ---- DOF groups (DOFs with v != 0 sharing a moved link)
+        vel = np.asarray(hand.dof_velocities, float)
+        moving_dof = vel != 0
+        parent = list(range(D))
+
+        def find(x):
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        link_dofs = []
+        for li in range(L):
+            ds = sorted({int(self.jdof[j]) for j in np.nonzero(U[:, li])[0] if self.jdof[j] >= 0})
+            ds = [d for d in ds if moving_dof[d]]
+            link_dofs.append(ds)
+            for d in ds[1:]:
+                parent[find(d)] = find(ds[0])
+        roots = sorted({find(d) for d in range(D) if moving_dof[d]})
+        self.dof_group = np.array([roots.index(find(d)) if moving_dof[d] else -1 for d in range(D)])
+        self.n_groups = len(roots)
+        self.link_group = np.array(
+            [int(self.dof_group[ds[0]]) if ds else -1 for ds in link_dofs], np.int64
+        )
+        # ---- link exact grids (guard), concatenated
+        alo = np.zeros((L, 3))
+        ahi = np.zeros((L, 3))
+        glo = np.zeros((L, 3))
+        ginv = np.ones(L)
+        gdims = np.ones((L, 3), np.int64)
+        cbase = np.zeros(L, np.int64)
+        l_has = np.zeros(L, bool)
+        Vs, Fs, fns, ens, vns, sts, trs = [], [], [], [], [], [], []
+        nv = nt = ncell = nf_tot = 0
+        for li, mesh in enumerate(self.link_meshes):
+            if not has_mesh[li]:
+                continue
+            ix = _MeshIndex(mesh, band)
+            alo[li], ahi[li] = ix.aabb
+            glo[li] = ix.lo
+            ginv[li] = ix.inv_c
+            gdims[li] = ix.dims
+            cbase[li] = ncell
+            l_has[li] = True
+            Vs.append(ix.V)
+            Fs.append(ix.F + nv)
+            fns.append(ix.fn)
+            ens.append(ix.en)
+            vns.append(ix.vn)
+            sts.append(ix.starts[:-1] + nt)
+            trs.append(ix.tris[: ix.starts[-1]] + nf_tot)
+            nv += len(ix.V)
+            nf_tot += len(ix.F)
+            ncell += len(ix.starts) - 1
+            nt += int(ix.starts[-1])
+        if Vs:
+            starts = np.concatenate(sts + [np.array([nt], np.int64)])
+            self.link_index_args = (
+                alo, ahi, glo, ginv, gdims, cbase, l_has, starts,
+                np.ascontiguousarray(np.concatenate(trs).astype(np.int64)) if nt else np.zeros(1, np.int64),
+                np.concatenate(Vs), np.concatenate(Fs), np.concatenate(fns),
+                np.ascontiguousarray(np.concatenate(ens)), np.concatenate(vns),
+            )  # fmt: skip
+        else:
+            z3 = np.zeros((1, 3))
+            self.link_index_args = (
+                alo, ahi, glo, ginv, gdims, cbase, l_has, np.zeros(2, np.int64),
+                np.zeros(1, np.int64), z3, np.zeros((1, 3), np.int64), z3,
+                np.zeros((1, 3, 3)), z3,
+            )  # fmt: skip
+
+    def joint_values(self, q, frozen, fval):
+        jv = np.where(self.jdof >= 0, q[:, np.maximum(self.jdof, 0)] * self.jmult, 0.0) + self.joff
+        jv = np.clip(jv, self.jlo, self.jhi)
+        return np.where(frozen, fval, jv)
+
+
+_HAND_CACHE: dict = {}
+_OBJECT_CACHE: dict = {}  # id(prepared) -> (weakref to it, _ObjectGeometry)
+
+
+def _hand_geometry(hand, band: float) -> _HandGeometry:
+    key = (id(hand), round(band, 9))
+    entry = _HAND_CACHE.get(key)
+    if entry is not None and entry.hand is hand:
+        return entry
+    geo = _HandGeometry(hand, band)
+    _HAND_CACHE[key] = geo
+    return geo
+
+
+def _object_geometry(obj):
+    from ..geometry.prepared import PreparedObject, prepare_object
+
+    if not isinstance(obj, PreparedObject):
+        if isinstance(obj, (trimesh.Trimesh, str)):
+            obj = prepare_object(obj)
+        else:
+            raise GraspError(
+                f"obj must be a trimesh.Trimesh, a shape name or a PreparedObject, got "
+                f"{type(obj).__name__}"
+            )
+    entry = _OBJECT_CACHE.get(id(obj))
+    if entry is not None and entry[0]() is obj:
+        return obj, entry[1]
+    geo = _ObjectGeometry(obj)
+    for key in [k for k, (ref, _) in _OBJECT_CACHE.items() if ref() is None]:
+        del _OBJECT_CACHE[key]
+    _OBJECT_CACHE[id(obj)] = (weakref.ref(obj), geo)
+    return obj, geo
+
+
+# ========================================================================== result
+@dataclass
+class ClosingResult:
+    """Outcome of :func:`close_hand` for ``B`` grasps.
+
+    Attributes
+    ----------
+    q : (B, n_dof) float
+        Final DOF values.
+    joint_values : (B, n_joints) float
+        Final joint values (``hand.joint_names`` order); with breakaway these differ from
+        the coupling of ``q`` for the frozen joints.
+    contacts : list of B :class:`~nearcontact.grasp.contacts.Contacts`
+        Contacts in the object frame (points on the object surface, normals into the
+        object, link indices, gaps), merged into patches unless ``merge_contacts=False``.
+    raw_contacts : list of B Contacts
+        The unmerged contact points (link samples and object features within the
+        threshold).
+    link_distance : (B, n_links) float
+        Final distance of each link to the object, metres (exact at the link samples when
+        below the band, a lower bound beyond; ``inf`` for links without geometry).
+    stop_reason : (B, n_dof) int8
+        Why each DOF stopped, an index into :data:`STOP_REASONS` (``"contact"``,
+        ``"limit"``, ``"static"`` for velocity 0, ``"max_steps"`` if still moving).
+    frozen_q : (B, n_joints) float
+        DOF value at which each joint froze by breakaway (NaN if it never froze).
+    initial_contact : (B, n_links) bool
+        Links within the threshold at the start.
+    initial_collision : (B,) bool
+        Some link started deeper than the threshold inside the object.
+    initial_distance : (B, n_links) float
+        Link distances at the start.
+    trajectory : (B, T, n_joints) float
+        Joint values sampled every ``trajectory_dt`` of closing time from the start
+        (rows after a grasp's end repeat its final values).
+    trajectory_q : (B, T, n_dof) float
+        DOF values at the same samples.
+    trajectory_t : (T,) float
+        Sample times (units: DOF units / velocity, e.g. radians for ``|v| = 1``).
+    t_end : (B,) float
+        Time at which each grasp's last DOF stopped.
+    t_first_contact : (B,) float
+        Time of the first contact (``inf`` if none; 0 for an initial contact): the
+        closing time at which a link was first found within the threshold (the DOF then
+        stops or breaks away). The link crossed the threshold during the last
+        advancement step before, so a sample just before this time may already be
+        within the threshold (but never at or inside the surface).
+    near_contact_q, near_contact_joint_values : (B, n_dof), (B, n_joints) float
+        The configuration used for features (paper IV-B.1): the last trajectory sample
+        strictly before the first contact (``q0`` when the contact is at the start), or
+        with ``near_contact_gap=g`` the first sample whose closest link is within ``g``.
+    near_contact_index : (B,) int
+        Trajectory sample index of the near-contact configuration.
+    n_iterations : int
+        Advancement iterations run.
+    """
+
+    q: np.ndarray
+    joint_values: np.ndarray
+    contacts: list
+    raw_contacts: list
+    link_distance: np.ndarray
+    stop_reason: np.ndarray
+    frozen_q: np.ndarray
+    initial_contact: np.ndarray
+    initial_collision: np.ndarray
+    initial_distance: np.ndarray
+    trajectory: np.ndarray | None
+    trajectory_q: np.ndarray | None
+    trajectory_t: np.ndarray | None
+    t_end: np.ndarray
+    t_first_contact: np.ndarray
+    near_contact_q: np.ndarray
+    near_contact_joint_values: np.ndarray
+    near_contact_index: np.ndarray
+    n_iterations: int
+    T_object_hand: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def stopped(self) -> np.ndarray:
+        """``(B, n_dof)`` str: the stop reason names."""
+        return np.asarray(STOP_REASONS, dtype=object)[self.stop_reason]
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+
+# ========================================================================== driver
+def _check_q0(hand, q0, B):
+    q = np.asarray(q0, dtype=np.float64)
+    if q.ndim == 1:
+        q = np.broadcast_to(q, (B, q.shape[0]))
+    if q.ndim != 2 or q.shape[1] != hand.n_dof:
+        raise ConfigurationError(
+            f"q0 for hand '{hand.name}' must have shape ({hand.n_dof},) or (B, {hand.n_dof}), "
+            f"got {np.shape(q0)}"
+        )
+    if q.shape[0] != B:
+        raise InputShapeError(f"q0 has {q.shape[0]} rows but T_object_hand has {B}")
+    if not np.all(np.isfinite(q)):
+        raise ConfigurationError(f"q0 for hand '{hand.name}' contains NaN/inf")
+    lo, hi = hand.dof_limits[:, 0], hand.dof_limits[:, 1]
+    bad = (q < lo - 1e-9) | (q > hi + 1e-9)
+    if bad.any():
+        b, d = np.argwhere(bad)[0]
+        raise ConfigurationError(
+            f"q0[{b}] DOF '{hand.dof_names[d]}' = {q[b, d]:.6g} is outside its limits "
+            f"[{lo[d]:.6g}, {hi[d]:.6g}]"
+        )
+    return np.clip(q, lo, hi).copy()
+
+
+def close_hand(
+    hand,
+    obj,
+    T_object_hand,
+    q0=None,
+    *,
+    threshold: float = CONTACT_THRESHOLD,
+    near_contact_gap: float | None = None,
+    max_steps: int = 400,
+    record_trajectory: bool = True,
+    trajectory_dt: float = 0.02,
+    merge_contacts: bool = True,
+    patch_radius: float | None = None,
+) -> ClosingResult:
+    """Close ``hand`` on ``obj`` from ``q0`` at the poses ``T_object_hand`` (auto-grasp).
+
+    Parameters
+    ----------
+    hand : HandModel
+    obj : trimesh.Trimesh, str or PreparedObject
+        The object (object frame); meshes and names are prepared with
+        :func:`~nearcontact.geometry.prepared.prepare_object` (cached per object only for
+        prepared objects, so pass one when closing repeatedly).
+    T_object_hand : (4, 4) or (B, 4, 4) float
+        Hand poses in the object frame (metres).
+    q0 : (n_dof,) or (B, n_dof) float, optional
+        Pre-shapes; default :meth:`HandModel.open_configuration`.
+    threshold : float
+        Contact threshold, metres (GraspIt!'s 0.2 mm).
+    near_contact_gap : float, optional
+        Select the near-contact configuration as the first trajectory sample whose
+        closest link is within this gap (metres) instead of the last sample before the
+        first contact.
+    max_steps : int
+        Iteration cap; DOFs still moving then report ``"max_steps"``.
+    record_trajectory : bool
+        Sample the joint trajectory (``trajectory*`` fields; ``None`` otherwise).
+    trajectory_dt : float
+        Trajectory sampling interval in closing-time units (radians for unit velocity).
+    merge_contacts : bool
+        Merge contact points into patches (``contacts``); raw points in ``raw_contacts``.
+    patch_radius : float, optional
+        Radius of :func:`~nearcontact.grasp.contacts.merge_patches` (its default if None).
+
+    Returns
+    -------
+    ClosingResult
+
+    Raises
+    ------
+    InputShapeError, ConfigurationError, GraspError
+        Bad poses, pre-shapes or object, naming the offending element.
+    """
+    from .contacts import Contacts
+
+    T_oh = np.ascontiguousarray(as_transforms(T_object_hand, "T_object_hand"))
+    B = T_oh.shape[0]
+    if q0 is None:
+        q0 = hand.open_configuration()
+    q = _check_q0(hand, q0, B)
+    q_start = q.copy()
+    threshold = float(threshold)
+    if not (np.isfinite(threshold) and threshold > 0):
+        raise GraspError(f"threshold must be a positive number of metres, got {threshold}")
+    if near_contact_gap is not None and not (near_contact_gap >= 0):
+        raise GraspError(f"near_contact_gap must be >= 0 metres, got {near_contact_gap}")
+    if not (trajectory_dt > 0):
+        raise GraspError(f"trajectory_dt must be > 0, got {trajectory_dt}")
+    obj, og = _object_geometry(obj)
+    hg = _hand_geometry(hand, og.band)
+    L, J, D = hand.n_links, hand.n_joints, hand.n_dof
+    vel = np.asarray(hand.dof_velocities, float)
+    lim = hand.dof_limits
+    target = np.where(vel > 0, lim[:, 1], np.where(vel < 0, lim[:, 0], 0.0))
+    jdof = hg.jdof
+    jd_ok = jdof >= 0
+    jd_c = np.maximum(jdof, 0)
+    # onehot[j, d]: joint j driven by DOF d
+    onehot = np.zeros((J, D), bool)
+    onehot[np.nonzero(jd_ok)[0], jdof[jd_ok]] = True
+    absmv = np.abs(hg.jmult) * np.where(jd_ok, np.abs(vel[jd_c]), 0.0)
+    Uf = hg.U.astype(np.float64)
+    K = len(hg.cl_radius)
+    oargs = og.args()
+    largs = hg.link_index_args
+    half = 0.5 * threshold
+
+    active = np.broadcast_to((vel != 0), (B, D)).copy()
+    reason = np.where(active, _MAX_STEPS, _STATIC).astype(np.int8)
+    at_target = active & (np.abs(q - target) <= 1e-12)
+    reason[at_target] = _LIMIT
+    active &= ~at_target
+    frozen = np.zeros((B, J), bool)
+    fval = np.zeros((B, J))
+    frozen_q = np.full((B, J), np.nan)
+    t_first = np.full(B, np.inf)
+    scratch = np.zeros((B, max(K, 1)))
+
+    def distances(idx, jv, link_on, w):
+        T_hl = hand.forward_kinematics_joints(jv)
+        nb = len(idx)
+        Vc = w @ hg.R if K else np.zeros((nb, 0))
+        Vlink = np.zeros((nb, L))
+        for li in range(L):
+            a, b_ = hg.link_cl[li], hg.link_cl[li + 1]
+            if b_ > a:
+                Vlink[:, li] = Vc[:, a:b_].max(axis=1)
+        out_d = np.empty((nb, L))
+        out_tau = np.empty((nb, L))
+        _distance_kernel(
+            T_oh[idx], T_hl, link_on, np.ascontiguousarray(Vc), Vlink,
+            hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl, hg.spacing,
+            *oargs, og.features, *largs, half, scratch[:nb], out_d, out_tau,
+        )  # fmt: skip
+        return out_d, out_tau
+
+    # ---- initial state: every link with geometry
+    all_idx = np.arange(B)
+    jv0 = hg.joint_values(q, frozen, fval)
+    w0 = (active[:, jd_c] & jd_ok & ~frozen) * absmv
+    d0, _ = distances(all_idx, jv0, np.broadcast_to(hg.has_mesh, (B, L)).copy(), w0)
+    initial_contact = d0 <= threshold
+    initial_collision = (d0 < -threshold).any(axis=1)
+    t_first[initial_contact.any(axis=1)] = 0.0
+    link_dist = d0.copy()
+
+    n_it = 0
+    while n_it < max_steps:
+        idx = np.nonzero(active.any(axis=1))[0]
+        if len(idx) == 0:
+            break
+        n_it += 1
+        qa, act, frz, fv = q[idx], active[idx], frozen[idx], fval[idx]
+        jv = hg.joint_values(qa, frz, fv)
+        mov_j = act[:, jd_c] & jd_ok & ~frz  # (nb, J) joint moving
+        link_on = (mov_j.astype(np.float64) @ Uf > 0) & hg.has_mesh
+        w = mov_j * absmv
+        d, tau = distances(idx, jv, link_on, w)
+        link_dist[idx] = np.where(link_on, d, link_dist[idx])
+        # ---- stop / breakaway logic
+        contact = link_on & (d <= threshold)  # (nb, L)
+        if contact.any():
+            notU = ~hg.U
+            for dd in range(D):
+                if not act[:, dd].any():
+                    continue
+                drv = onehot[:, dd][None, :] & ~frz  # (nb, J) unfrozen joints of dd
+                drv_f = drv.astype(np.float64)
+                moved = (drv_f @ Uf) > 0  # (nb, L): link moved by dd
+                hit = contact & moved & act[:, dd, None]
+                if not hit.any():
+                    continue
+                rows_hit = hit.any(axis=1)
+                t_ev = np.abs(qa[:, dd] - q_start[idx, dd]) / abs(vel[dd])
+                t_first[idx[rows_hit]] = np.minimum(t_first[idx[rows_hit]], t_ev[rows_hit])
+                if hand.breakaway[dd]:
+                    others = (drv_f @ notU.astype(np.float64)) > 0  # joints not above l
+                    brk = hit & others
+                    stop_hit = hit & ~others
+                else:
+                    brk = np.zeros_like(hit)
+                    stop_hit = hit
+                stop_b = stop_hit.any(axis=1)
+                fz = ((brk.astype(np.float64) @ Uf.T) > 0) & drv & ~stop_b[:, None]
+                if fz.any():
+                    r_, j_ = np.nonzero(fz)
+                    frozen[idx[r_], j_] = True
+                    fval[idx[r_], j_] = jv[r_, j_]
+                    frozen_q[idx[r_], j_] = qa[r_, dd]
+                srows = idx[stop_b]
+                active[srows, dd] = False
+                reason[srows, dd] = _CONTACT
+            # re-evaluate which links still move after stops/freezes
+            act = active[idx]
+            frz = frozen[idx]
+            mov_j = act[:, jd_c] & jd_ok & ~frz
+            link_on = (mov_j.astype(np.float64) @ Uf > 0) & hg.has_mesh
+        # ---- advance each DOF group by its common time step
+        tau_m = np.where(link_on, tau, np.inf)
+        for g in range(hg.n_groups):
+            links_g = np.nonzero(hg.link_group == g)[0]
+            dofs_g = np.nonzero(hg.dof_group == g)[0]
+            tg = tau_m[:, links_g].min(axis=1) if len(links_g) else np.full(len(idx), np.inf)
+            tg = np.maximum(tg, 0.0)
+            for dd in dofs_g:
+                a_ = act[:, dd]
+                if not a_.any():
+                    continue
+                rows = idx[a_]
+                step = vel[dd] * tg[a_]
+                new = q[rows, dd] + step
+                reached = (new - target[dd]) * np.sign(vel[dd]) >= -1e-12
+                new = np.where(reached, target[dd], new)
+                q[rows, dd] = new
+                stop_rows = rows[reached]
+                active[stop_rows, dd] = False
+                reason[stop_rows, dd] = _LIMIT
+
+    # ---- final state, contacts
+    jv_final = hg.joint_values(q, frozen, fval)
+    T_hl = hand.forward_kinematics_joints(jv_final)
+    w_fin = np.zeros((B, J))
+    d_fin, _ = distances(all_idx, jv_final, np.broadcast_to(hg.has_mesh, (B, L)).copy(), w_fin)
+    link_dist = d_fin
+    pairs = np.argwhere(d_fin <= threshold).astype(np.int64)
+    counts = np.zeros(len(pairs), np.int64)
+    offsets = np.zeros(len(pairs), np.int64)
+    dummy = np.zeros((1, 7))
+    cargs = (
+        hg.pts, hg.link_pt, *oargs[:7], *oargs[7:], og.features, *largs, threshold,
+    )  # fmt: skip
+    if len(pairs):
+        _contact_kernel(pairs, T_oh, T_hl, *cargs, counts, offsets, dummy, False)
+        offsets[1:] = np.cumsum(counts)[:-1]
+        rows = np.zeros((max(int(counts.sum()), 1), 7))
+        _contact_kernel(pairs, T_oh, T_hl, *cargs, counts, offsets, rows, True)
+    # rows grouped by grasp (pairs are sorted by grasp, then link)
+    if len(pairs):
+        pair_rows = np.repeat(np.arange(len(pairs)), counts)
+        all_rows = rows[: int(counts.sum())]
+        all_links = pairs[pair_rows, 1]
+        per_b = np.bincount(pairs[:, 0], weights=counts, minlength=B).astype(np.int64)
+    else:
+        all_rows = np.zeros((0, 7))
+        all_links = np.zeros(0, np.int64)
+        per_b = np.zeros(B, np.int64)
+    starts = np.zeros(B + 1, np.int64)
+    starts[1:] = np.cumsum(per_b)
+    raw = _split_contacts(Contacts, all_rows, all_links, starts)
+    if merge_contacts:
+        from .contacts import DEFAULT_PATCH_RADIUS
+
+        radius = DEFAULT_PATCH_RADIUS if patch_radius is None else float(patch_radius)
+        prow, plink, pst = merge_contact_rows(all_rows, all_links, starts, radius)
+        merged = _split_contacts(Contacts, prow, plink, pst)
+    else:
+        merged = raw
+
+    # ---- times, trajectory, near-contact configuration
+    t_end = _time_of_batch(q, q_start, vel)
+    n_samples = int(math.floor(float(t_end.max(initial=0.0)) / trajectory_dt + 1e-9)) + 2
+    # last sample strictly before the first contact; the last sample when none
+    k_first = np.where(
+        np.isfinite(t_first),
+        np.ceil(np.where(np.isfinite(t_first), t_first, 0.0) / trajectory_dt - 1e-9) - 1,
+        n_samples - 1,
+    ).astype(np.int64)
+    k_first = np.clip(k_first, 0, n_samples - 1)
+    traj = traj_q = traj_t = None
+    if record_trajectory or near_contact_gap is not None:
+        traj_t = np.arange(n_samples) * trajectory_dt
+        traj_q, traj = _sample_trajectory(
+            hg, q_start, q, vel, frozen_q, fval, frozen, np.broadcast_to(traj_t, (B, n_samples))
+        )
+    k_near = k_first
+    if near_contact_gap is not None:
+        k_near = _gap_index(hand, hg, T_oh, traj, k_first, float(near_contact_gap), distances)
+    tn = (k_near * trajectory_dt)[:, None]
+    nq, njv = _sample_trajectory(hg, q_start, q, vel, frozen_q, fval, frozen, tn)
+    nc_q, nc_jv = nq[:, 0], njv[:, 0]
+    if not record_trajectory:
+        traj = traj_q = traj_t = None
+    return ClosingResult(
+        q=q,
+        joint_values=jv_final,
+        contacts=merged,
+        raw_contacts=raw,
+        link_distance=link_dist,
+        stop_reason=reason,
+        frozen_q=frozen_q,
+        initial_contact=initial_contact,
+        initial_collision=initial_collision,
+        initial_distance=d0,
+        trajectory=traj,
+        trajectory_q=traj_q,
+        trajectory_t=traj_t,
+        t_end=t_end,
+        t_first_contact=t_first,
+        near_contact_q=nc_q,
+        near_contact_joint_values=nc_jv,
+        near_contact_index=k_near,
+        n_iterations=n_it,
+        T_object_hand=T_oh,
+    )
+
+
+def _time_of(q, q_start, vel):
+    m = vel != 0
+    if not m.any():
+        return 0.0
+    return float(np.max(np.abs(q[m] - q_start[m]) / np.abs(vel[m])))
+
+
+def _time_of_batch(q, q_start, vel):
+    m = vel != 0
+    if not m.any():
+        return np.zeros(len(q))
+    return np.max(np.abs(q[:, m] - q_start[:, m]) / np.abs(vel[m]), axis=1)
+
+
+def _sample_trajectory(hg, q_start, q_end, vel, frozen_q, fval, frozen, t):
+    """DOF and joint values at times ``t`` (B, T): q(t) = q0 + v min(t, t_stop)."""
+    B, D = q_start.shape
+    span = q_end - q_start  # (B, D), same sign as vel
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_stop = np.where(vel != 0, np.abs(span) / np.where(vel != 0, np.abs(vel), 1.0), 0.0)
+    tt = np.asarray(t, dtype=np.float64)[:, :, None]
+    qt = q_start[:, None, :] + vel[None, None, :] * np.minimum(tt, t_stop[:, None, :])
+    qt = np.where((vel == 0)[None, None, :], q_start[:, None, :], qt)
+    # exact end values (avoid rounding at the last samples)
+    done = tt >= t_stop[:, None, :]
+    qt = np.where(done, q_end[:, None, :], qt)
+    jd = hg.jdof
+    jd_c = np.maximum(jd, 0)
+    jv = np.where(jd >= 0, qt[:, :, jd_c] * hg.jmult, 0.0) + hg.joff
+    jv = np.clip(jv, hg.jlo, hg.jhi)
+    # frozen joints: after the DOF passed frozen_q they hold fval
+    with np.errstate(invalid="ignore"):
+        passed = frozen[:, None, :] & (
+            (qt[:, :, jd_c] - frozen_q[:, None, :]) * np.sign(vel[jd_c])[None, None, :] >= -1e-12
+        )
+    jv = np.where(passed, fval[:, None, :], jv)
+    return qt, jv
+
+
+def _gap_index(hand, hg, T_oh, traj, k_first, gap, distances):
+    """First sample (<= k_first) whose closest link is within ``gap``."""
+    B, T, J = traj.shape
+    k_near = k_first.copy()
+    found = np.zeros(B, bool)
+    L = hand.n_links
+    w = np.zeros((B, J))
+    for k in range(int(k_first.max()) + 1):
+        rows = np.nonzero(~found & (k <= k_first))[0]
+        if len(rows) == 0:
+            break
+        d, _ = distances(
+            rows, traj[rows, k], np.broadcast_to(hg.has_mesh, (len(rows), L)).copy(), w[rows]
+        )  # noqa: E501
+        hit = d.min(axis=1) <= gap
+        k_near[rows[hit]] = k
+        found[rows[hit]] = True
+    return k_near
+
+
+def _split_contacts(Contacts, rows, links, starts):
+    out = []
+    for b in range(len(starts) - 1):
+        s, e = starts[b], starts[b + 1]
+        if e == s:
+            out.append(Contacts.empty())
+        else:
+            out.append(Contacts(rows[s:e, :3], rows[s:e, 3:6], links[s:e], rows[s:e, 6]))
+    return out
+
+
+def link_distances(hand, obj, T_object_hand, q, *, joint_values=None) -> np.ndarray:
+    """Distance of every link of ``hand`` to ``obj``, ``(B, n_links)`` metres.
+
+    Same machinery as :func:`close_hand`: exact (float64 point-triangle distances at the
+    link samples, plus the object's sharp features against the link meshes) when the
+    link is within the band (~3 mm for the default 2.5 mm TSDF) of the surface, a lower
+    bound from the TSDF beyond; ``inf`` for links without geometry; negative when a
+    sample is inside the object.
+
+    ``T_object_hand`` (4, 4) or (B, 4, 4); ``q`` (n_dof,) or (B, n_dof), or
+    ``joint_values`` (B, n_joints) instead of ``q`` (then pass ``q=None``).
+    """
+    T_oh = np.ascontiguousarray(as_transforms(T_object_hand, "T_object_hand"))
+    B = T_oh.shape[0]
+    obj, og = _object_geometry(obj)
+    hg = _hand_geometry(hand, og.band)
+    if joint_values is None:
+        qq = _check_q0(hand, q, B)
+        jv = hg.joint_values(qq, np.zeros((B, hand.n_joints), bool), np.zeros((B, hand.n_joints)))
+    else:
+        jv = np.asarray(joint_values, dtype=np.float64).reshape(B, hand.n_joints)
+    T_hl = hand.forward_kinematics_joints(jv)
+    L = hand.n_links
+    K = len(hg.cl_radius)
+    out_d = np.empty((B, L))
+    out_tau = np.empty((B, L))
+    _distance_kernel(
+        T_oh, T_hl, np.broadcast_to(hg.has_mesh, (B, L)).copy(), np.zeros((B, K)),
+        np.zeros((B, L)), hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
+        hg.spacing, *og.args(), og.features, *hg.link_index_args, 0.5 * CONTACT_THRESHOLD,
+        np.zeros((B, max(K, 1))), out_d, out_tau,
+    )  # fmt: skip
+    return out_d

@@ -1,0 +1,494 @@
+"""The paper's real-world grasp set (IV-B.2), rebuilt for any hand and object set.
+
+The paper executed, per object, 12 hand translations "at a uniform height with respect to
+the object" and six orientation variations (+-0.3 rad roll, +-0.3 rad yaw, and 0.3 and
+0.6 rad "yaw induced" orientations), about 84 variations per object (7 objects: 2 cubes,
+2 cylinders, 2 cones, 1 sphere), 588 grasps of which 572 were kept ("some of the
+grasp-object variations were discarded due to symmetries or missing data capture").
+
+How 12 x 7 = 84 maps here
+-------------------------
+* **12 translations** -- a 3 x 4 grid in the horizontal plane at one height: 3 *lateral*
+  offsets ``(-1, 0, +1) x lateral_step`` (horizontal, perpendicular to the approach) times
+  4 *depth* offsets ``(0, 1, 2, 3) x depth_step`` backwards along the approach from the
+  nearest collision-free palm position.
+* **7 orientations** -- the nominal one plus the six variations, each applied at the
+  translated pose:
+
+  ``roll+0.3`` / ``roll-0.3``
+      rotation about the approach axis (hand ``+z``) through the palm centre;
+  ``yaw+0.3`` / ``yaw-0.3``
+      rotation through the palm centre about the hand's "vertical" axis (the hand-frame axis
+      perpendicular to the approach and to the finger-opposition axis; world-vertical for
+      the side approach) -- it turns the approach direction;
+  ``orbit+0.3`` / ``orbit+0.6``
+      the paper's "0.3 and 0.6 yaw induced" orientations, read as the hand orbiting the
+      object's vertical axis (through its centre of mass) by 0.3 and 0.6 rad: it changes
+      the side the hand grasps from. For an object symmetric about its vertical axis
+      (cylinder, cone, sphere) an orbit repeats the nominal grasp -- the "discarded due to
+      symmetries" of the paper; ``drop_symmetric=True`` drops those.
+
+  So 12 x 7 = 84 per object and 588 over the paper's 7 objects (the paper's "original 588
+  grasps"); its 16 discards cannot be identified and are not reproduced.
+
+Approach and placement
+----------------------
+The object stands on the table (object frame upright, lowest point on the table top). With
+``approach="side"`` (default; the paper's Fig. 3 shows the WAM grasping objects standing on
+the table from the side) the hand approaches horizontally along the object's ``-x`` with
+its finger-opposition axis horizontal (the fingers close around the upright object in a
+horizontal plane); the uniform height of the palm centre above the table is the object's
+centre of mass height, raised where needed so that no variation's open hand comes closer
+than ``table_clearance`` to the table (the BarrettHand's palm has a 45 mm radius). With
+``approach="top"`` the hand comes down along ``-z`` and the uniform height is the palm
+height above the object's top.
+
+The opposition axis is the principal horizontal direction of the hand's fingertip links
+at ``q0`` (Barrett: the thumb against fingers 1-2; PR2: the two pads).
+
+Collision-free pre-grasps
+-------------------------
+Each pre-grasp is checked for the open hand (``q0``) penetrating the object (hand surface
+samples inside the object, object surface samples inside a link's convex hull grown by
+``clearance``) or coming closer than ``table_clearance`` to the table; a colliding pose is moved to
+the nearest collision-free pose along its approach axis, trying ``backoff_step``
+increments alternately backwards and forwards up to ``max_backoff`` (``GraspSet.backoff``
+records the signed shift, positive = away from the object; ``collision_free`` is False
+where that did not suffice and the pose is kept as translated). This stands in for the
+arm's planner bringing the open hand to a reachable pre-grasp. The nominal palm position
+is the nearest collision-free one found moving back from touching the object's extreme
+point (for the BarrettHand the open hand often fits *around* a 6 cm object, whose
+fingertips are bent 40 degrees inward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..conventions import axis_angle_to_matrix, make_transform
+from ..errors import ConfigurationError, GraspError
+
+__all__ = [
+    "PAPER_OBJECTS",
+    "PAPER_ORIENTATIONS",
+    "GraspSet",
+    "paper_grasp_set",
+    "table_class",
+]
+
+#: The paper's 7 objects (2 cubes, 2 cylinders, 2 cones, 1 sphere) from our shape library.
+PAPER_OBJECTS = ("cube-m", "cube-l", "cylinder-m", "cylinder-l", "cone-m", "cone-l", "sphere-l")
+
+#: (label, kind, angle in rad) of the 7 orientations; kind in {None, "roll", "yaw", "orbit"}.
+PAPER_ORIENTATIONS = (
+    ("nominal", None, 0.0),
+    ("roll+0.3", "roll", 0.3),
+    ("roll-0.3", "roll", -0.3),
+    ("yaw+0.3", "yaw", 0.3),
+    ("yaw-0.3", "yaw", -0.3),
+    ("orbit+0.3", "orbit", 0.3),
+    ("orbit+0.6", "orbit", 0.6),
+)
+
+_AXISYMMETRIC = ("cylinder", "cone", "sphere")
+
+
+def table_class(object_name: str) -> str:
+    """Table I row of an object: ``"cubes"``, ``"cones"``, ``"cylinders"``, ``"ellipses"``.
+
+    Cubes and boxes are ``"cubes"``; spheres and ellipsoids ``"ellipses"`` (Table I has no
+    sphere row: the sphere counts as an ellipse); anything else returns its shape class.
+    """
+    from ..geometry.shapes import shape_class
+
+    base = shape_class(str(object_name))
+    return {
+        "cube": "cubes",
+        "box": "cubes",
+        "cone": "cones",
+        "cylinder": "cylinders",
+        "sphere": "ellipses",
+        "ellipsoid": "ellipses",
+    }.get(base, base)
+
+
+@dataclass
+class GraspSet:
+    """A set of pre-grasps over several objects.
+
+    Attributes
+    ----------
+    hand : str
+        Hand name.
+    T_object_hand : (n, 4, 4) float
+        Pre-grasp hand poses, each in its object's frame (metres).
+    q0 : (n, n_dof) float
+        Pre-grasp (open) configurations.
+    object_names : list of str (n)
+    shape_class : list of str (n)
+        Table I row (:func:`table_class`).
+    translation_index : (n,) int
+        0..11: ``lateral_index * 4 + depth_index``.
+    orientation : list of str (n)
+        Orientation label (:data:`PAPER_ORIENTATIONS`).
+    backoff : (n,) float
+        Metres the pose was moved back along the approach (negative: forward, toward the
+        object) to the nearest collision-free pose.
+    collision_free : (n,) bool
+    metadata : dict
+        The generator's parameters.
+    """
+
+    hand: str
+    T_object_hand: np.ndarray
+    q0: np.ndarray
+    object_names: list
+    shape_class: list
+    translation_index: np.ndarray
+    orientation: list
+    backoff: np.ndarray
+    collision_free: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.T_object_hand.shape[0])
+
+    @property
+    def labels(self) -> list[str]:
+        """``"object/t<k>/orientation"`` per grasp."""
+        return [
+            f"{o}/t{int(t):02d}/{r}"
+            for o, t, r in zip(
+                self.object_names, self.translation_index, self.orientation, strict=False
+            )
+        ]
+
+    def subset(self, index) -> GraspSet:
+        """The grasps selected by ``index`` (bool mask or integer indices)."""
+        idx = np.arange(len(self))[np.asarray(index)]
+        return GraspSet(
+            hand=self.hand,
+            T_object_hand=self.T_object_hand[idx],
+            q0=self.q0[idx],
+            object_names=[self.object_names[i] for i in idx],
+            shape_class=[self.shape_class[i] for i in idx],
+            translation_index=self.translation_index[idx],
+            orientation=[self.orientation[i] for i in idx],
+            backoff=self.backoff[idx],
+            collision_free=self.collision_free[idx],
+            metadata=dict(self.metadata),
+        )
+
+    def for_object(self, name: str) -> GraspSet:
+        """The grasps of one object."""
+        return self.subset(np.array([o == name for o in self.object_names], dtype=bool))
+
+
+# --------------------------------------------------------------------------- geometry
+def _hand_points(hand, q0, per_link: int = 200):
+    """Hand surface samples in the hand frame (n, 3) and per-link hulls (A, b) in the hand
+    frame (points x inside where A x <= b), both at configuration ``q0``."""
+    import trimesh
+
+    T = hand.forward_kinematics(q0)[0]
+    pts, hulls = [], []
+    for i, lk in enumerate(hand.links):
+        m = lk.mesh
+        if m is None or len(m.vertices) < 4:
+            continue
+        s, _ = trimesh.sample.sample_surface(m, per_link, seed=0)
+        p = np.concatenate([np.asarray(m.vertices), s])
+        pts.append(p @ T[i, :3, :3].T + T[i, :3, 3])
+        try:
+            hull = m.convex_hull
+        except Exception:
+            continue
+        n = np.asarray(hull.face_normals)
+        c = np.asarray(hull.triangles_center)
+        n_h = n @ T[i, :3, :3].T
+        c_h = c @ T[i, :3, :3].T + T[i, :3, 3]
+        hulls.append((n_h, np.einsum("ij,ij->i", n_h, c_h)))
+    if not pts:
+        raise GraspError(f"hand '{hand.name}' has no link geometry to place grasps with")
+    return np.concatenate(pts), hulls
+
+
+def _opposition_axis(hand, q0) -> np.ndarray:
+    """Unit (3,) hand-frame horizontal (xy) direction separating the fingertips."""
+    T = hand.forward_kinematics(q0)[0]
+    tips = []
+    for name in hand.fingertip_links():
+        i = hand.link_index(name)
+        m = hand.links[i].mesh
+        c = np.asarray(m.vertices).mean(axis=0)
+        tips.append(T[i, :3, :3] @ c + T[i, :3, 3])
+    if len(tips) < 2:
+        return np.array([1.0, 0.0, 0.0])
+    P = np.asarray(tips)[:, :2]
+    P = P - P.mean(axis=0)
+    w, V = np.linalg.eigh(P.T @ P)
+    u = V[:, -1]
+    if w[-1] < 1e-12:
+        return np.array([1.0, 0.0, 0.0])
+    return np.array([u[0], u[1], 0.0]) / np.linalg.norm(u)
+
+
+class _Checker:
+    """Open-hand vs object / table collision test in the object frame."""
+
+    def __init__(self, hand, q0, mesh, table_z, clearance, table_clearance):
+        import trimesh
+
+        self.hand_pts, self.hulls = _hand_points(hand, q0)
+        self.mesh = mesh
+        s, _ = trimesh.sample.sample_surface(mesh, 1000, seed=0)
+        self.obj_pts = np.concatenate([np.asarray(mesh.vertices), s])
+        self.table_z = float(table_z)
+        self.clearance = float(clearance)
+        self.table_clearance = float(table_clearance)
+        from .physics import is_convex
+
+        self._N = np.concatenate([n for n, _ in self.hulls])
+        self._b = np.concatenate([b for _, b in self.hulls]) + self.clearance
+        self._starts = np.cumsum([0] + [len(b) for _, b in self.hulls[:-1]])
+        self.halfspaces = None
+        if is_convex(mesh):  # a convex object: point-in-object is a halfspace test
+            hull = mesh.convex_hull
+            n = np.asarray(hull.face_normals)
+            self.halfspaces = (n, np.einsum("ij,ij->i", n, np.asarray(hull.triangles_center)))
+
+    def collides(self, T_object_hand) -> bool:
+        R, t = T_object_hand[:3, :3], T_object_hand[:3, 3]
+        P = self.hand_pts @ R.T + t
+        if P[:, 2].min() < self.table_z + self.table_clearance:
+            return True
+        lo, hi = self.mesh.bounds
+        near = np.all((P >= lo - 1e-9) & (P <= hi + 1e-9), axis=1)
+        if near.any():
+            if self.halfspaces is not None:
+                n, b = self.halfspaces
+                if np.all(P[near] @ n.T <= b + 1e-9, axis=1).any():
+                    return True
+            elif self.mesh.contains(P[near]).any():
+                return True
+        Q = (self.obj_pts - t) @ R  # object samples in the hand frame
+        ext = self.hand_pts  # cheap reject: object samples outside the hand's bounding box
+        lo_h, hi_h = ext.min(axis=0) - self.clearance, ext.max(axis=0) + self.clearance
+        Q = Q[np.all((Q >= lo_h) & (Q <= hi_h), axis=1)]
+        if not len(Q):
+            return False
+        viol = Q @ self._N.T - self._b  # (m, total planes) <= 0 inside
+        worst = np.maximum.reduceat(viol, self._starts, axis=1)  # per hull, the max
+        return bool((worst <= 0).any())
+
+
+def _check_q0(hand, q0):
+    if q0 is None:
+        return hand.open_configuration()
+    q = np.asarray(q0, dtype=np.float64)
+    if q.shape != (hand.n_dof,) or not np.all(np.isfinite(q)):
+        raise ConfigurationError(
+            f"q0 for hand '{hand.name}' must be finite with shape ({hand.n_dof},), got {q.shape}"
+        )
+    return np.clip(q, hand.dof_limits[:, 0], hand.dof_limits[:, 1])
+
+
+def paper_grasp_set(
+    hand,
+    objects=PAPER_OBJECTS,
+    *,
+    approach: str = "side",
+    q0=None,
+    lateral_step: float = 0.015,
+    depth_step: float = 0.01,
+    n_lateral: int = 3,
+    n_depth: int = 4,
+    orientations=PAPER_ORIENTATIONS,
+    height: float | None = None,
+    clearance: float = 0.003,
+    table_clearance: float = 0.005,
+    backoff_step: float = 0.005,
+    max_backoff: float = 0.15,
+    drop_symmetric: bool = False,
+) -> GraspSet:
+    """The paper's IV-B.2 grasp set for ``hand`` over ``objects`` (module docstring).
+
+    Parameters
+    ----------
+    hand : HandModel
+    objects : sequence of str or trimesh.Trimesh, or dict name -> mesh
+        Object names for :func:`nearcontact.load_object` (default :data:`PAPER_OBJECTS`) or
+        meshes (object frame, metres, COM at the origin).
+    approach : {"side", "top"}
+    q0 : (n_dof,) float, optional
+        Pre-grasp configuration; default the hand's open configuration.
+    lateral_step, depth_step : float
+        Translation grid spacing, metres (``n_lateral`` x ``n_depth`` = 3 x 4 = 12).
+    orientations : sequence of (label, kind, angle)
+        Default :data:`PAPER_ORIENTATIONS`; kind in ``{None, "roll", "yaw", "orbit"}``.
+    height : float, optional
+        Side approach: palm-centre height above the table (metres); top approach: palm
+        height above the object's top. Default: computed (module docstring).
+    clearance, table_clearance : float
+        Metres (collision test).
+    backoff_step, max_backoff : float
+        Metres.
+    drop_symmetric : bool
+        Drop orbit variations of objects symmetric about their vertical axis.
+
+    Returns
+    -------
+    GraspSet
+        Object-major order: object, then translation (lateral-major), then orientation.
+    """
+    from ..geometry.mesh import load_object, object_name
+    from ..hands.model import HandModel
+
+    if not isinstance(hand, HandModel):
+        raise GraspError(f"hand must be a HandModel, got {type(hand).__name__}")
+    if approach not in ("side", "top"):
+        raise ConfigurationError(f"approach must be 'side' or 'top', got {approach!r}")
+    for name, v in (
+        ("lateral_step", lateral_step),
+        ("depth_step", depth_step),
+        ("backoff_step", backoff_step),
+    ):
+        if not (np.isfinite(v) and v > 0):
+            raise ConfigurationError(f"{name} must be > 0, got {v!r}")
+    if int(n_lateral) < 1 or int(n_depth) < 1:
+        raise ConfigurationError("n_lateral and n_depth must be >= 1")
+    kinds = {None, "roll", "yaw", "orbit"}
+    orientations = list(orientations)
+    for o in orientations:
+        if len(o) != 3 or o[1] not in kinds or not np.isfinite(o[2]):
+            raise ConfigurationError(
+                f"orientation {o!r} must be (label, kind in {sorted(map(str, kinds))}, angle)"
+            )
+    q0 = _check_q0(hand, q0)
+
+    if isinstance(objects, dict):
+        items = list(objects.items())
+    else:
+        items = []
+        for o in objects:
+            if isinstance(o, str):
+                items.append((o, load_object(o)))
+            else:
+                items.append((object_name(o), o))
+    if not items:
+        raise ConfigurationError("objects is empty")
+
+    # nominal rotation: opposition axis -> horizontal, approach -> -x (side) or -z (top)
+    u = _opposition_axis(hand, q0)
+    phi = float(np.arctan2(u[1], u[0]))
+    Rz_phi_T = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), -phi)
+    if approach == "side":
+        R_std = np.stack([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]], axis=1)
+    else:
+        R_std = np.stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]], axis=1)
+    R_nom = R_std @ Rz_phi_T  # columns: hand axes in the object frame
+    approach_dir = R_nom[:, 2]
+    lateral_dir = R_nom @ np.array([np.cos(phi), np.sin(phi), 0.0])  # = opposition axis
+    vertical_hand = np.array([-np.sin(phi), np.cos(phi), 0.0])  # hand-frame "yaw" axis
+
+    def rotated(T, kind, angle):
+        if kind is None or angle == 0.0:
+            return T
+        if kind == "orbit":
+            Rw = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), angle)
+            return make_transform(Rw, None) @ T
+        axis = np.array([0.0, 0.0, 1.0]) if kind == "roll" else vertical_hand
+        return T @ make_transform(axis_angle_to_matrix(axis, angle), None)
+
+    hand_pts, _ = _hand_points(hand, q0)
+    Ts, Qs, names, classes, tidx, olab, backs, free = [], [], [], [], [], [], [], []
+    lat = (np.arange(int(n_lateral)) - (int(n_lateral) - 1) / 2.0) * lateral_step
+    dep = np.arange(int(n_depth)) * depth_step
+    n_back = int(np.ceil(max_backoff / backoff_step))
+    heights = {}
+    for name, mesh in items:
+        V = np.asarray(mesh.vertices)
+        z_table = float(V[:, 2].min())
+        checker = _Checker(hand, q0, mesh, z_table, clearance, table_clearance)
+        symmetric = any(name.startswith(s) for s in _AXISYMMETRIC)
+        # ---- uniform height ---------------------------------------------------
+        if approach == "side":
+            if height is None:
+                need = 0.0 - z_table  # COM height above the table
+                for _, kind, ang in orientations:
+                    T = rotated(make_transform(R_nom, [0.0, 0.0, 0.0]), kind, ang)
+                    low = float((hand_pts @ T[:3, :3].T)[:, 2].min())
+                    need = max(need, table_clearance + 1e-4 - low)
+                h = need
+            else:
+                h = float(height)
+            z_palm = z_table + h
+            x0 = float(V[:, 0].max()) + clearance
+            p_nom = np.array([x0, 0.0, z_palm])
+        else:
+            h = 0.0 if height is None else float(height)
+            p_nom = np.array([0.0, 0.0, float(V[:, 2].max()) + clearance + h])
+        heights[name] = float(h)
+        # nearest collision-free nominal palm position along the approach
+        T_nom = make_transform(R_nom, p_nom)
+        for _ in range(4 * n_back):
+            if not checker.collides(T_nom):
+                break
+            T_nom = T_nom.copy()
+            T_nom[:3, 3] -= backoff_step * approach_dir
+        for li, lv in enumerate(lat):
+            for di, dv in enumerate(dep):
+                T_t = T_nom.copy()
+                T_t[:3, 3] += lv * lateral_dir - dv * approach_dir
+                for label, kind, ang in orientations:
+                    if drop_symmetric and symmetric and kind == "orbit":
+                        continue
+                    T0 = rotated(T_t, kind, ang)
+                    a = T0[:3, 2]
+                    back, ok, T = 0.0, False, T0
+                    # nearest collision-free pose along the approach: 0, -s, +s, -2s, +2s, ...
+                    for k in range(2 * n_back + 1):
+                        b = backoff_step * ((k + 1) // 2) * (1 if k % 2 else -1) if k else 0.0
+                        T = T0.copy()
+                        T[:3, 3] -= b * a
+                        if not checker.collides(T):
+                            ok, back = True, b
+                            break
+                    if not ok:
+                        T, back = T0, 0.0  # keep the translated pose; flag it
+                    Ts.append(T)
+                    Qs.append(q0)
+                    names.append(name)
+                    classes.append(table_class(name))
+                    tidx.append(li * int(n_depth) + di)
+                    olab.append(label)
+                    backs.append(back)
+                    free.append(ok)
+    return GraspSet(
+        hand=hand.name,
+        T_object_hand=np.asarray(Ts),
+        q0=np.asarray(Qs),
+        object_names=names,
+        shape_class=classes,
+        translation_index=np.asarray(tidx, dtype=np.int64),
+        orientation=olab,
+        backoff=np.asarray(backs),
+        collision_free=np.asarray(free, dtype=bool),
+        metadata={
+            "approach": approach,
+            "lateral_step": lateral_step,
+            "depth_step": depth_step,
+            "n_lateral": int(n_lateral),
+            "n_depth": int(n_depth),
+            "orientations": [list(o) for o in orientations],
+            "heights": heights,
+            "clearance": clearance,
+            "table_clearance": table_clearance,
+            "backoff_step": backoff_step,
+            "max_backoff": max_backoff,
+            "drop_symmetric": drop_symmetric,
+            "opposition_axis_hand": u.tolist(),
+        },
+    )

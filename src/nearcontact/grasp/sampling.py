@@ -1,0 +1,283 @@
+"""Nominal grasps: pre-shapes and approach directions around an object.
+
+A nominal grasp is a hand pose ``T_object_hand`` and a pre-shape ``q0`` from which
+:func:`~nearcontact.grasp.closing.close_hand` closes the fingers.
+
+Pre-shapes (:func:`preshapes`)
+    * ``barrett``: fingers open (flexion 0: proximal 5 deg, distal 40 deg) with the
+      spread at 0, 30 and 60 degrees (``"spread0"``, ``"spread30"``, ``"spread60"``).
+    * ``pr2``: fully open (``"open"``).
+    * ``shadow`` and any other hand: :meth:`HandModel.open_configuration`
+      (``"open"``; for the Shadow hand its open power pre-shape).
+
+Approach directions (``approaches``)
+    The approach is the hand's ``+z`` (out of the palm, toward the object):
+    ``"top"`` from above (``-z`` of the object), ``"bottom"`` from below (``+z``),
+    ``"side"`` horizontal from a uniform azimuth, ``"random"`` uniform on the sphere.
+    ``top``/``bottom``/``side`` are tilted by a random angle up to ``tilt`` (0.2 rad).
+    Each grasp also gets a uniform roll about the approach axis in ``[0, 2 pi)`` and a
+    uniform lateral offset of the approach line (hand x and y) of up to ``offset``
+    (default ``0.25 * obj.max_radius``) from the centre of mass. Grasps are drawn
+    round-robin over the (approach, pre-shape) combinations.
+
+Standoff
+    The palm centre (the hand origin) is first put on the approach line at ``standoff``
+    (5 mm) in front of the point where the line enters the object (ray cast); the hand
+    is then backed off along its ``-z`` in steps of ``standoff - d_min`` clipped to
+    ``[tolerance, 2 mm]`` (small, so the window where an object fits inside the open
+    hand is not jumped over)
+    until no link is within ``clearance`` (1 mm) of the object. So the palm is as close
+    as the open fingers allow: objects that fit between the fingers start inside the
+    hand (a power grasp), larger ones with the closest finger link ``clearance`` to
+    ``clearance + 2 mm`` away. Distances come from
+    :func:`~nearcontact.grasp.closing.link_distances` (exact within ~3 mm of the surface,
+    a TSDF lower bound beyond). Approach lines that miss the object are redrawn.
+
+Everything is deterministic for a given generator (or integer seed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conventions import axis_angle_to_matrix, look_at_transform
+from ..errors import GraspError
+
+__all__ = ["NominalGrasps", "nominal_grasps", "preshapes", "APPROACHES"]
+
+APPROACHES = ("top", "side", "bottom", "random")
+
+
+@dataclass
+class NominalGrasps:
+    """Nominal grasps of one hand on one object.
+
+    Attributes
+    ----------
+    T_object_hand : (n, 4, 4) float
+        Hand poses in the object frame.
+    q0 : (n, n_dof) float
+        Pre-shapes.
+    approach : (n,) object
+        Approach label per grasp (``"top"``, ``"side"``, ...).
+    preshape : (n,) object
+        Pre-shape label per grasp.
+    standoff : (n,) float
+        Distance of the closest link to the object at the pose (metres).
+    """
+
+    T_object_hand: np.ndarray
+    q0: np.ndarray
+    approach: np.ndarray
+    preshape: np.ndarray
+    standoff: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.q0)
+
+    def __getitem__(self, i):
+        return NominalGrasps(
+            self.T_object_hand[i], self.q0[i], self.approach[i], self.preshape[i], self.standoff[i]
+        )
+
+
+def preshapes(hand) -> dict:
+    """``{label: q0 (n_dof,)}`` pre-shapes of ``hand`` (module docstring)."""
+    q_open = np.asarray(hand.open_configuration(), dtype=np.float64)
+    if hand.name == "barrett" and "spread" in hand.dof_names:
+        k = hand.dof_names.index("spread")
+        out = {}
+        for deg in (0, 30, 60):
+            q = q_open.copy()
+            q[k] = np.clip(math.radians(deg), *hand.dof_limits[k])
+            out[f"spread{deg}"] = q
+        return out
+    return {"open": q_open}
+
+
+def _tilted(axis, tilt, rng):
+    """``axis`` rotated by a random angle in [0, tilt] about a random perpendicular."""
+    a = np.asarray(axis, float)
+    if tilt <= 0:
+        return a
+    perp = np.cross(a, rng.normal(size=3))
+    n = np.linalg.norm(perp)
+    if n < 1e-9:
+        return a
+    R = axis_angle_to_matrix(perp / n, rng.uniform(0.0, tilt))
+    return R @ a
+
+
+def _direction(kind, rng, tilt):
+    if kind == "top":
+        return _tilted([0.0, 0.0, -1.0], tilt, rng)
+    if kind == "bottom":
+        return _tilted([0.0, 0.0, 1.0], tilt, rng)
+    if kind == "side":
+        phi = rng.uniform(0.0, 2 * math.pi)
+        return _tilted([-math.cos(phi), -math.sin(phi), 0.0], tilt, rng)
+    if kind == "random":
+        v = rng.normal(size=3)
+        return v / np.linalg.norm(v)
+    raise GraspError(f"unknown approach {kind!r}; choose from {APPROACHES}")
+
+
+def nominal_grasps(
+    hand,
+    obj,
+    n: int,
+    rng=None,
+    approaches=("top", "side"),
+    *,
+    standoff: float = 0.005,
+    clearance: float = 0.001,
+    tolerance: float = 0.0005,
+    tilt: float = 0.2,
+    offset: float | None = None,
+    max_rounds: int = 10,
+) -> NominalGrasps:
+    """Sample ``n`` nominal grasps of ``hand`` around ``obj`` (module docstring).
+
+    Parameters
+    ----------
+    hand : HandModel
+    obj : trimesh.Trimesh, str or PreparedObject
+    n : int
+        Number of grasps.
+    rng : numpy.random.Generator or int, optional
+        Random source (an int seeds ``default_rng``; default seed 0).
+    approaches : sequence of str
+        From :data:`APPROACHES`.
+    standoff, clearance, tolerance : float, metres
+        Palm standoff, the clearance every link keeps, and the smallest back-off step
+        (module docstring).
+    tilt : float, radians
+        Largest tilt of the top/bottom/side approach directions.
+    offset : float, metres, optional
+        Largest lateral offset of the approach line (default ``0.25 * max_radius``).
+    max_rounds : int
+        Redraw rounds for approach lines that miss the object.
+
+    Returns
+    -------
+    NominalGrasps
+    """
+    from ..geometry.prepared import prepare_object
+    from .closing import link_distances
+
+    n = int(n)
+    if n < 0:
+        raise GraspError(f"n must be >= 0, got {n}")
+    for a in approaches:
+        if a not in APPROACHES:
+            raise GraspError(f"unknown approach {a!r}; choose from {APPROACHES}")
+    if not approaches:
+        raise GraspError("approaches is empty")
+    if not (standoff > 0 and tolerance > 0 and clearance > 0):
+        raise GraspError("standoff, clearance and tolerance must be > 0 metres")
+    if rng is None or isinstance(rng, (int, np.integer)):
+        rng = np.random.default_rng(0 if rng is None else int(rng))
+    obj = prepare_object(obj) if not hasattr(obj, "sdf") else obj
+    shapes = preshapes(hand)
+    labels = list(shapes)
+    combos = [(a, p) for a in approaches for p in labels]
+    R_obj = float(obj.max_radius)
+    off = 0.25 * R_obj if offset is None else float(offset)
+    # reach of the hand at its pre-shapes (largest vertex distance from the hand origin)
+    reach = 0.0
+    for q in shapes.values():
+        T_hl = hand.forward_kinematics(q)[0]
+        for li, lk in enumerate(hand.links):
+            if lk.mesh is not None and len(lk.mesh.vertices):
+                v = lk.mesh.vertices @ T_hl[li, :3, :3].T + T_hl[li, :3, 3]
+                reach = max(reach, float(np.linalg.norm(v, axis=1).max()))
+    start = R_obj + reach + 0.02
+    com = np.asarray(obj.center_of_mass, float)
+
+    Ts, Qs, A, P, S = [], [], [], [], []
+    drawn = 0
+    for _ in range(max_rounds):
+        need = n - len(Ts)
+        if need <= 0:
+            break
+        m = need + max(4, need // 4)
+        T = np.empty((m, 4, 4))
+        Q = np.empty((m, hand.n_dof))
+        a_lab, p_lab = [], []
+        for i in range(m):
+            a, p = combos[(drawn + i) % len(combos)]
+            z = _direction(a, rng, tilt)
+            T0 = look_at_transform(com, z)
+            roll = rng.uniform(0.0, 2 * math.pi)
+            c, s = math.cos(roll), math.sin(roll)
+            Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+            T0[:3, :3] = T0[:3, :3] @ Rz
+            u = rng.uniform(-off, off, 2)
+            T0[:3, 3] = com + T0[:3, :2] @ u - z * start
+            T[i] = T0
+            Q[i] = shapes[p]
+            a_lab.append(a)
+            p_lab.append(p)
+        drawn += m
+        d, ok = _approach(
+            hand, obj, T, Q, standoff, clearance, tolerance, start + R_obj + reach, link_distances
+        )
+        for i in np.nonzero(ok)[0][:need]:
+            Ts.append(T[i])
+            Qs.append(Q[i])
+            A.append(a_lab[i])
+            P.append(p_lab[i])
+            S.append(d[i])
+    if len(Ts) < n:
+        raise GraspError(
+            f"could only place {len(Ts)} of {n} nominal grasps of '{hand.name}' on the object "
+            f"in {max_rounds} rounds (approach lines kept missing it; reduce offset)"
+        )
+    return NominalGrasps(
+        np.asarray(Ts).reshape(-1, 4, 4),
+        np.asarray(Qs).reshape(-1, hand.n_dof),
+        np.asarray(A, dtype=object),
+        np.asarray(P, dtype=object),
+        np.asarray(S, dtype=float),
+    )
+
+
+def _approach(
+    hand, obj, T, Q, standoff, clearance, tolerance, max_travel, link_distances,
+    max_step=0.002, max_iter=400,
+):  # fmt: skip
+    """Place each palm at ``standoff`` from the surface along its approach line, then back
+    the hand off along ``-z`` until no link is within ``standoff``.
+
+    ``T`` (far along the approach line on entry) is updated in place. Returns
+    (closest link distance (m,), ok (m,) bool); ``ok`` is False where the approach line
+    misses the object or the hand cannot be freed within ``max_travel``.
+    """
+    m = len(T)
+    origins = T[:, :3, 3].copy()
+    dirs = T[:, :3, 2].copy()
+    hits = obj.caster.cast(origins, dirs)
+    hit = np.asarray(hits.hit, bool) & np.isfinite(np.asarray(hits.distance, float))
+    t_hit = np.where(hit, np.asarray(hits.distance, float), 0.0)
+    T[:, :3, 3] = origins + dirs * (t_hit - standoff)[:, None]
+    done = np.zeros(m, bool)
+    miss = ~hit
+    back = np.zeros(m)
+    dist = np.full(m, np.inf)
+    for _ in range(max_iter):
+        idx = np.nonzero(~done & ~miss)[0]
+        if len(idx) == 0:
+            break
+        d = link_distances(hand, obj, T[idx], Q[idx]).min(axis=1)
+        dist[idx] = d
+        free = d >= clearance
+        done[idx[free]] = True
+        go = idx[~free]
+        step = np.clip(clearance - d[~free], tolerance, max_step)
+        T[go, :3, 3] -= T[go, :3, 2] * step[:, None]
+        back[go] += step
+        miss[go[back[go] > max_travel]] = True
+    return dist, done & ~miss

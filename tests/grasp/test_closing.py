@@ -1,0 +1,241 @@
+"""Auto-grasp: contact at the threshold, limits, breakaway, no penetration, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import nearcontact as nc
+from nearcontact.conventions import (
+    CONTACT_THRESHOLD,
+    invert_transform,
+    make_transform,
+    transform_points,
+)
+from nearcontact.errors import ConfigurationError, InputShapeError
+from nearcontact.grasp.closing import (
+    _MeshIndex,
+    close_hand,
+    link_distances,
+    merge_contact_rows,
+)
+from nearcontact.grasp.contacts import merge_patches
+
+THR = CONTACT_THRESHOLD
+
+
+@pytest.fixture(scope="module")
+def pr2():
+    return nc.load_hand("pr2")
+
+
+@pytest.fixture(scope="module")
+def barrett():
+    return nc.load_hand("barrett")
+
+
+def _obj(name):
+    return nc.prepare_object(name, hand_span=0.3)
+
+
+def _signed_to_mesh(mesh, points):
+    """Brute-force signed distance (trimesh closest point + containment), + outside."""
+    _, d, _ = trimesh.proximity.closest_point(mesh, points)
+    inside = mesh.contains(points)
+    return np.where(inside, -d, d)
+
+
+def _link_points(mesh, n=3000, seed=7):
+    s, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.concatenate([mesh.vertices, s])
+
+
+def _pr2_pose_above(z):
+    # hand +z = -object z (approach from above), hand y = object y (closing axis)
+    R = np.array([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0]])
+    return make_transform(R, [0.0, 0.0, z])
+
+
+def test_pr2_stops_at_box_faces_within_threshold(pr2):
+    obj = _obj("box-m")  # extents 0.04 x 0.06 x 0.09: closing along y meets the 0.06 faces
+    T = _pr2_pose_above(0.095)
+    res = close_hand(pr2, obj, T)
+    assert res.stopped[0, 0] == "contact"
+    assert not res.initial_collision[0]
+    T_hl = pr2.forward_kinematics_joints(res.joint_values)[0]
+    for name in ("l_finger_pad", "r_finger_pad"):
+        li = pr2.link_index(name)
+        pts = transform_points(T @ T_hl[li], _link_points(pr2.links[li].mesh))
+        d = _signed_to_mesh(obj.mesh, pts)
+        assert 0.0 < d.min() <= THR, (name, d.min())
+    # gap = box width + the two pad clearances, each in (0, THR]
+    assert 0.06 < res.q[0, 0] <= 0.06 + 2 * THR + 1e-12
+    assert len(res.contacts[0]) >= 2
+    assert set(res.contacts[0].link.tolist()) == {
+        pr2.link_index("l_finger_pad"),
+        pr2.link_index("r_finger_pad"),
+    }
+    # normals push into the box along -+y at the two faces
+    n = res.contacts[0].normals
+    assert np.allclose(np.abs(n[:, 1]), 1.0, atol=1e-6)
+
+
+def test_fingers_without_object_reach_their_limits(pr2, barrett):
+    far = make_transform(None, [1.0, 1.0, 1.0])
+    r = close_hand(pr2, _obj("cube-s"), far)
+    assert r.stopped[0, 0] == "limit" and r.q[0, 0] == pr2.dof_limits[0, 0]
+    r = close_hand(barrett, _obj("cube-s"), far)
+    assert list(r.stopped[0]) == ["static", "limit", "limit", "limit"]
+    np.testing.assert_array_equal(r.q[0, 1:], barrett.dof_limits[1:, 1])
+    assert all(len(c) == 0 for c in r.contacts)
+    assert np.isinf(r.t_first_contact[0])
+
+
+def _barrett_cage_pose():
+    # sphere-s (r = 25 mm) centred 60 mm in front of the palm, between the open fingers
+    return invert_transform(make_transform(None, [0.0, 0.0, 0.06]))
+
+
+def test_barrett_breakaway(barrett):
+    obj = _obj("sphere-s")
+    res = close_hand(barrett, obj, _barrett_cage_pose())
+    assert list(res.stopped[0]) == ["static", "contact", "contact", "contact"]
+    coupled = barrett.joint_positions(res.q)[0]
+    broke = 0
+    for f in (1, 2, 3):
+        jp = barrett.joint_index(f"f{f}_proximal_joint")
+        jd = barrett.joint_index(f"f{f}_distal_joint")
+        # the distal joint always follows the coupling of the final DOF value
+        assert res.joint_values[0, jd] == pytest.approx(coupled[jd], abs=1e-12)
+        if np.isfinite(res.frozen_q[0, jp]):
+            broke += 1
+            assert res.joint_values[0, jp] < coupled[jp] - 1e-3
+    assert broke >= 1
+    # each finger's distal link ends in contact
+    for f in (1, 2, 3):
+        assert res.link_distance[0, barrett.link_index(f"f{f}_distal")] <= THR
+
+
+def _check_no_penetration(hands, names, n_pts):
+    rng = np.random.default_rng(3)
+    for name in names:
+        obj = _obj(name)
+        for hand in hands:
+            g = nc.nominal_grasps(hand, obj, 2, rng)
+            res = close_hand(hand, obj, g.T_object_hand, g.q0, record_trajectory=False)
+            T_hl = hand.forward_kinematics_joints(res.joint_values)
+            verts = np.asarray(obj.mesh.vertices)
+            for b in range(len(g)):
+                for li, lk in enumerate(hand.links):
+                    if lk.mesh is None:
+                        continue
+                    T = g.T_object_hand[b] @ T_hl[b, li]
+                    # link surface (independent dense sample) against the object
+                    pts = transform_points(T, _link_points(lk.mesh, n_pts, seed=11 + li))
+                    d = _signed_to_mesh(obj.mesh, pts)
+                    assert d.min() >= -THR, (name, hand.name, lk.name, d.min())
+                    # object vertices against the link mesh
+                    v_l = transform_points(invert_transform(T), verts)
+                    near = np.all(
+                        (v_l > lk.mesh.bounds[0] - 0.01) & (v_l < lk.mesh.bounds[1] + 0.01), axis=1
+                    )
+                    if near.any() and lk.mesh.is_watertight:
+                        dl = _signed_to_mesh(lk.mesh, v_l[near])
+                        assert dl.min() >= -THR, (name, hand.name, lk.name, dl.min())
+
+
+def test_no_penetration_on_shapes(barrett, pr2):
+    _check_no_penetration([barrett], ("cube-s", "cone-s", "sphere-s"), 400)
+    _check_no_penetration([pr2], ("cylinder-s",), 400)
+
+
+@pytest.mark.slow
+def test_no_penetration_on_shape_library(barrett, pr2):
+    names = ("cube-s", "box-s", "cylinder-s", "cone-s", "sphere-s", "ellipsoid-s")
+    _check_no_penetration([barrett, pr2], names, 1500)
+
+
+def test_batched_equals_per_grasp_loop(barrett):
+    obj = _obj("sphere-s")
+    rng = np.random.default_rng(5)
+    g = nc.nominal_grasps(barrett, obj, 5, rng)
+    T = np.concatenate([g.T_object_hand, _barrett_cage_pose()[None]])
+    q0 = np.concatenate([g.q0, barrett.open_configuration()[None]])
+    batched = close_hand(barrett, obj, T, q0)
+    for b in range(len(T)):
+        one = close_hand(barrett, obj, T[b], q0[b])
+        np.testing.assert_allclose(one.q[0], batched.q[b], atol=1e-12)
+        np.testing.assert_allclose(one.joint_values[0], batched.joint_values[b], atol=1e-12)
+        np.testing.assert_array_equal(one.stop_reason[0], batched.stop_reason[b])
+        assert len(one.contacts[0]) == len(batched.contacts[b])
+        np.testing.assert_allclose(one.near_contact_q[0], batched.near_contact_q[b], atol=1e-12)
+
+
+def test_trajectory_and_near_contact(barrett):
+    obj = _obj("sphere-s")
+    T = _barrett_cage_pose()
+    res = close_hand(barrett, obj, T, trajectory_dt=0.01)
+    q0 = barrett.open_configuration()
+    np.testing.assert_allclose(res.trajectory[0, 0], barrett.joint_positions(q0)[0], atol=1e-12)
+    np.testing.assert_allclose(res.trajectory[0, -1], res.joint_values[0], atol=1e-12)
+    np.testing.assert_allclose(res.trajectory_q[0, -1], res.q[0], atol=1e-12)
+    k = res.near_contact_index[0]
+    assert res.trajectory_t[k] < res.t_first_contact[0] <= res.trajectory_t[k] + 0.01 + 1e-9
+    # before the first contact nothing touches (within one advancement step of the
+    # detection a link may already be inside the threshold, but never at the surface)
+    d = link_distances(barrett, obj, T, res.near_contact_q)
+    assert d.min() > 0.0
+    # with a gap: the first sample with the closest link within 5 mm
+    g = close_hand(barrett, obj, T, trajectory_dt=0.01, near_contact_gap=0.005)
+    kg = g.near_contact_index[0]
+    dg = link_distances(barrett, obj, T, None, joint_values=g.trajectory[:, kg])
+    assert dg.min() <= 0.005
+    if kg > 0:
+        dp = link_distances(barrett, obj, T, None, joint_values=g.trajectory[:, kg - 1])
+        assert dp.min() > 0.005
+
+
+def test_exact_index_matches_brute_force():
+    mesh = nc.make_shape("cone-s")
+    idx = _MeshIndex(mesh, band=0.003)
+    rng = np.random.default_rng(0)
+    s, _ = trimesh.sample.sample_surface(mesh, 400, seed=1)
+    p = s + rng.normal(0, 0.0012, s.shape)
+    p = np.concatenate([p, mesh.vertices + rng.normal(0, 0.001, mesh.vertices.shape)])
+    d = idx.query(p)
+    ok = np.isfinite(d)
+    assert ok.mean() > 0.95
+    # reference: exact closest point on every triangle (trimesh.triangles), minimum
+    q = p[ok]
+    tri = mesh.triangles
+    cp = trimesh.triangles.closest_point(
+        np.repeat(tri[None], len(q), axis=0).reshape(-1, 3, 3), np.repeat(q, len(tri), axis=0)
+    ).reshape(len(q), len(tri), 3)
+    ref = np.linalg.norm(cp - q[:, None], axis=2).min(axis=1)
+    ref = np.where(mesh.contains(q), -ref, ref)
+    np.testing.assert_allclose(d[ok], ref, atol=1e-9)
+
+
+def test_batched_merge_matches_merge_patches(barrett):
+    obj = _obj("sphere-s")
+    res = close_hand(barrett, obj, _barrett_cage_pose(), merge_contacts=False)
+    raw = res.raw_contacts[0]
+    rows = np.column_stack([raw.points, raw.normals, raw.distance])
+    starts = np.array([0, len(raw)])
+    prow, plink, _ = merge_contact_rows(rows, raw.link, starts, 0.005)
+    ref = merge_patches(raw, 0.005)
+    np.testing.assert_array_equal(plink, ref.link)
+    np.testing.assert_allclose(prow[:, :3], ref.points, atol=1e-12)
+    np.testing.assert_allclose(prow[:, 3:6], ref.normals, atol=1e-12)
+    np.testing.assert_allclose(prow[:, 6], ref.distance, atol=1e-15)
+
+
+def test_bad_input(barrett):
+    obj = _obj("cube-s")
+    with pytest.raises(ConfigurationError, match="q0"):
+        close_hand(barrett, obj, np.eye(4), np.zeros(3))
+    with pytest.raises(ConfigurationError, match="spread"):
+        close_hand(barrett, obj, np.eye(4), [-1.0, 0, 0, 0])
+    with pytest.raises(InputShapeError, match="T_object_hand"):
+        close_hand(barrett, obj, np.zeros((4, 4)))

@@ -1,0 +1,153 @@
+"""Tests of the paper's IV-B.2 grasp set generator (nearcontact.grasp.paper_grasps)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import nearcontact
+from nearcontact.conventions import axis_angle_to_matrix
+from nearcontact.errors import ConfigurationError, GraspError
+from nearcontact.grasp.paper_grasps import (
+    PAPER_OBJECTS,
+    PAPER_ORIENTATIONS,
+    paper_grasp_set,
+    table_class,
+)
+
+
+@pytest.fixture(scope="module")
+def barrett():
+    return nearcontact.load_hand("barrett")
+
+
+@pytest.fixture(scope="module")
+def cube_set(barrett):
+    return paper_grasp_set(barrett, ["cube-l"])
+
+
+def _angle(a, b):
+    return float(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+
+
+def test_counts_and_labels(cube_set, barrett):
+    assert len(cube_set) == 12 * 7 == 84
+    assert len(set(cube_set.labels)) == 84
+    assert sorted(set(cube_set.translation_index.tolist())) == list(range(12))
+    for t in range(12):
+        labels = [
+            o
+            for o, ti in zip(cube_set.orientation, cube_set.translation_index, strict=False)
+            if ti == t
+        ]
+        assert labels == [o[0] for o in PAPER_ORIENTATIONS]
+    assert cube_set.q0.shape == (84, barrett.n_dof)
+    np.testing.assert_array_equal(cube_set.q0, np.tile(barrett.open_configuration(), (84, 1)))
+    assert set(cube_set.shape_class) == {"cubes"}
+    sub = cube_set.subset(cube_set.collision_free)
+    assert len(sub) == int(cube_set.collision_free.sum())
+
+
+def test_table_classes():
+    assert [table_class(n) for n in PAPER_OBJECTS] == [
+        "cubes",
+        "cubes",
+        "cylinders",
+        "cylinders",
+        "cones",
+        "cones",
+        "ellipses",
+    ]
+    assert table_class("ellipsoid-m") == "ellipses"
+    assert table_class("teapot") == "teapot"
+
+
+def test_orientation_variations_are_what_they_say(cube_set):
+    T = cube_set.T_object_hand
+    by = {}
+    for i, (t, o) in enumerate(zip(cube_set.translation_index, cube_set.orientation, strict=False)):
+        by[(int(t), o)] = i
+    for t in range(12):
+        nominal = T[by[(t, "nominal")]]
+        z0 = nominal[:3, 2]
+        assert z0 == pytest.approx([-1.0, 0.0, 0.0], abs=1e-12)  # side approach along -x
+        for sign in ("+", "-"):
+            roll = T[by[(t, f"roll{sign}0.3")]]
+            assert roll[:3, 2] == pytest.approx(z0, abs=1e-12)  # about the approach axis
+            assert _angle(roll[:3, 0], nominal[:3, 0]) == pytest.approx(0.3, abs=1e-9)
+            yaw = T[by[(t, f"yaw{sign}0.3")]]
+            assert _angle(yaw[:3, 2], z0) == pytest.approx(0.3, abs=1e-9)
+            assert yaw[2, 2] == pytest.approx(0.0, abs=1e-12)  # it stays horizontal
+        for ang in (0.3, 0.6):
+            orbit = T[by[(t, f"orbit+{ang}")]]
+            Rz = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), ang)
+            np.testing.assert_allclose(orbit[:3, :3], Rz @ nominal[:3, :3], atol=1e-12)
+
+
+def test_uniform_height_and_translation_grid(cube_set, barrett):
+    T = cube_set.T_object_hand
+    # every pose of an object has its palm centre at one height (side approach)
+    assert np.ptp(T[:, 2, 3]) < 1e-12
+    # the hand clears the table: palm radius 0.045 + the rolls' finger drop
+    h = cube_set.metadata["heights"]["cube-l"]
+    assert h >= 0.045
+    # nominal poses without a shift form the 3 x 4 grid (lateral 15 mm, depth 10 mm)
+    nom = [i for i, o in enumerate(cube_set.orientation) if o == "nominal"]
+    P = T[nom, :3, 3] + cube_set.backoff[nom, None] * T[nom, :3, 2]  # undo the shift
+    grid = P.reshape(3, 4, 3)
+    np.testing.assert_allclose(np.diff(grid[:, :, 1], axis=0), 0.015, atol=1e-12)
+    np.testing.assert_allclose(np.diff(grid[:, :, 0], axis=1), 0.010, atol=1e-12)
+
+
+def test_collision_free_poses_do_not_penetrate_in_mujoco(cube_set, barrett):
+    """Second backend: MuJoCo's collision detector at the pre-grasp pose."""
+    pytest.importorskip("mujoco")
+    from nearcontact.grasp.physics import build_scene
+
+    mesh = nearcontact.load_object("cube-l")
+    idx = np.flatnonzero(cube_set.collision_free)[::9]
+    assert len(idx) >= 5
+    for i in idx:
+        scene = build_scene(barrett, mesh, cube_set.T_object_hand[i], cube_set.q0[i])
+        d = scene.make_data()
+        n = d.ncon
+        g = d.contact.geom[:n]
+        hand = np.isin(g, scene.hand_geoms).any(axis=1)
+        dist = d.contact.dist[:n][hand]
+        assert not len(dist) or dist.min() > -1e-4, cube_set.labels[i]
+
+
+def test_other_hands_objects_and_top_approach():
+    pr2 = nearcontact.load_hand("pr2")
+    gs = paper_grasp_set(pr2, ["cylinder-m"], approach="top", drop_symmetric=True)
+    assert len(gs) == 12 * 5  # orbits of an axisymmetric object dropped
+    assert not np.allclose(gs.T_object_hand[:, :3, 2], [0.0, 0.0, -1.0])  # rolls/yaws tilt
+    nom = [i for i, o in enumerate(gs.orientation) if o == "nominal"]
+    assert np.allclose(gs.T_object_hand[nom, :3, 2], [0.0, 0.0, -1.0])
+    # PR2 opposition axis = its closing (y) axis
+    assert abs(gs.metadata["opposition_axis_hand"][1]) == pytest.approx(1.0)
+    mesh = nearcontact.load_object("ellipsoid-m")
+    gs2 = paper_grasp_set(
+        pr2, {"egg": mesh}, n_lateral=2, n_depth=1, orientations=[("nominal", None, 0.0)]
+    )
+    assert len(gs2) == 2 and gs2.object_names == ["egg", "egg"]
+
+
+def test_bad_inputs(barrett):
+    with pytest.raises(ConfigurationError, match="approach"):
+        paper_grasp_set(barrett, ["cube-m"], approach="below")
+    with pytest.raises(ConfigurationError, match="orientation"):
+        paper_grasp_set(barrett, ["cube-m"], orientations=[("x", "pitch", 0.1)])
+    with pytest.raises(ConfigurationError, match="q0"):
+        paper_grasp_set(barrett, ["cube-m"], q0=[0.0])
+    with pytest.raises(GraspError, match="HandModel"):
+        paper_grasp_set("barrett", ["cube-m"])
+
+
+@pytest.mark.slow
+def test_full_paper_set_has_588_grasps(barrett):
+    gs = paper_grasp_set(barrett)
+    assert len(gs) == 588
+    from collections import Counter
+
+    assert Counter(gs.shape_class) == {"cubes": 168, "cylinders": 168, "cones": 168, "ellipses": 84}

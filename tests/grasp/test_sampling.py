@@ -1,0 +1,65 @@
+"""Nominal grasps: deterministic, clear of the object, varied."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import nearcontact as nc
+from nearcontact.conventions import transform_points
+from nearcontact.errors import GraspError
+from nearcontact.grasp.sampling import nominal_grasps, preshapes
+
+
+@pytest.fixture(scope="module")
+def obj():
+    return nc.prepare_object("cylinder-s", hand_span=0.3)
+
+
+def test_preshapes():
+    b = preshapes(nc.load_hand("barrett"))
+    assert list(b) == ["spread0", "spread30", "spread60"]
+    np.testing.assert_allclose(b["spread30"], [np.radians(30), 0, 0, 0])
+    p = preshapes(nc.load_hand("pr2"))
+    np.testing.assert_allclose(p["open"], [0.09])
+
+
+def test_deterministic_and_clear(obj):
+    hand = nc.load_hand("barrett")
+    a = nominal_grasps(
+        hand, obj, 12, np.random.default_rng(7), approaches=("top", "side", "random")
+    )
+    b = nominal_grasps(hand, obj, 12, 7, approaches=("top", "side", "random"))
+    np.testing.assert_array_equal(a.T_object_hand, b.T_object_hand)
+    assert len(a) == 12 and a.q0.shape == (12, 4)
+    assert set(a.approach) == {"top", "side", "random"}
+    assert set(a.preshape) == {"spread0", "spread30", "spread60"}
+    # every link clear of the object (brute force on the link vertices and samples)
+    T_hl = hand.forward_kinematics(a.q0)
+    for i in range(len(a)):
+        dmin = np.inf
+        for li, lk in enumerate(hand.links):
+            s, _ = trimesh.sample.sample_surface(lk.mesh, 300, seed=li)
+            p = transform_points(
+                a.T_object_hand[i] @ T_hl[i, li], np.concatenate([lk.mesh.vertices, s])
+            )
+            assert not obj.mesh.contains(p).any()
+            _, d, _ = trimesh.proximity.closest_point(obj.mesh, p)
+            dmin = min(dmin, d.min())
+        assert 0.0009 < dmin < 0.02, dmin
+    assert np.all(a.standoff >= 0.001 - 1e-9)
+
+
+def test_variety(obj):
+    g = nominal_grasps(nc.load_hand("pr2"), obj, 200, 3)
+    pos = np.round(g.T_object_hand[:, :3, 3], 4)
+    assert len(np.unique(pos, axis=0)) == 200
+    z = g.T_object_hand[:, :3, 2]
+    assert (z[g.approach == "top"][:, 2] < -0.9).all()
+    assert (np.abs(z[g.approach == "side"][:, 2]) < 0.25).all()
+
+
+def test_bad_input(obj):
+    with pytest.raises(GraspError, match="unknown approach"):
+        nominal_grasps(nc.load_hand("pr2"), obj, 2, 0, approaches=("diagonal",))
