@@ -223,7 +223,7 @@ def test_batched_merge_matches_merge_patches(barrett):
     raw = res.raw_contacts[0]
     rows = np.column_stack([raw.points, raw.normals, raw.distance])
     starts = np.array([0, len(raw)])
-    prow, plink, _ = merge_contact_rows(rows, raw.link, starts, 0.005)
+    prow, plink, _, _ = merge_contact_rows(rows, raw.link, starts, 0.005)
     ref = merge_patches(raw, 0.005)
     np.testing.assert_array_equal(plink, ref.link)
     np.testing.assert_allclose(prow[:, :3], ref.points, atol=1e-12)
@@ -239,3 +239,22 @@ def test_bad_input(barrett):
         close_hand(barrett, obj, np.eye(4), [-1.0, 0, 0, 0])
     with pytest.raises(InputShapeError, match="T_object_hand"):
         close_hand(barrett, obj, np.zeros((4, 4)))
+
+
+def test_flat_pad_patch_keeps_its_extremes(pr2):
+    """A pad flat on a box face is one patch represented by several extreme points, so
+    two opposed pads resist torque about the line between them (force closure)."""
+    from nearcontact.grasp.quality import epsilon
+
+    obj = _obj("box-m")
+    T = invert_transform(make_transform(None, [0.0, 0.0, 0.07]))
+    res = close_hand(pr2, obj, T)
+    one = close_hand(pr2, obj, T, patch_points=1)
+    c, c1 = res.contacts[0], one.contacts[0]
+    assert len(c1) == 2 and len(c) > len(c1)
+    per_link = {int(k): int((c.link == k).sum()) for k in np.unique(c.link)}
+    assert len(per_link) == 2 and min(per_link.values()) >= 3
+    e = epsilon(c.points, c.normals, center=obj.center_of_mass, torque_scale=1 / obj.max_radius)
+    e1 = epsilon(c1.points, c1.normals, center=obj.center_of_mass, torque_scale=1 / obj.max_radius)
+    assert e.force_closure and e.value > 0
+    assert not e1.force_closure

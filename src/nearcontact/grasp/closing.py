@@ -108,6 +108,7 @@ EXACT_CELL = 0.001  #: cell of the exact-distance grid (m), grown for large mesh
 MAX_EXACT_CELLS = 4_000_000
 BAND_MARGIN = 0.001  #: band = eps + BAND_MARGIN (m)
 SAMPLE_SEED = 20240611  #: seed of the link surface sampling (deterministic)
+PATCH_MIN_EXTENT = 0.002  #: patches smaller than this (m) stay one contact
 
 
 # =========================================================================== kernels
@@ -648,7 +649,108 @@ def merge_contact_rows(rows, links, starts, radius, max_angle=math.pi / 3):
     out = np.zeros((int(pstarts[-1]), 7))
     out_link = np.zeros(int(pstarts[-1]), np.int64)
     _patch_kernel(rows, links, starts, labels, pstarts, out, out_link)
-    return out, out_link, pstarts
+    return out, out_link, pstarts, labels
+
+
+@njit(cache=True, parallel=True)
+def _extreme_kernel(
+    rows, links, starts, labels, prow, plink, pstarts, k, min_extent2, out, out_link, count
+):
+    """Up to ``k`` farthest-point members per patch; the patch point if it is small.
+
+    For patch ``p`` of grasp ``b`` the output slots are ``(pstarts[b] + p) * k ...``;
+    ``count`` holds how many are used.
+    """
+    B = starts.shape[0] - 1
+    for b in prange(B):
+        s = starts[b]
+        n = starts[b + 1] - s
+        npb = pstarts[b + 1] - pstarts[b]
+        for p in range(npb):
+            P = pstarts[b] + p
+            c0, c1, c2 = prow[P, 0], prow[P, 1], prow[P, 2]
+            # member farthest from the patch point
+            far, best = -1, -1.0
+            for i in range(n):
+                if labels[s + i] != p:
+                    continue
+                d2 = (
+                    (rows[s + i, 0] - c0) ** 2
+                    + (rows[s + i, 1] - c1) ** 2
+                    + (rows[s + i, 2] - c2) ** 2
+                )
+                if d2 > best:
+                    best, far = d2, s + i
+            if far < 0 or best < min_extent2:
+                for a in range(7):
+                    out[P * k, a] = prow[P, a]
+                out_link[P * k] = plink[P]
+                count[P] = 1
+                continue
+            # farthest-point sampling among the members
+            mind = np.full(n, np.inf)
+            m = 0
+            cur = far
+            while True:
+                for a in range(7):
+                    out[P * k + m, a] = rows[cur, a]
+                out_link[P * k + m] = links[cur]
+                m += 1
+                if m == k:
+                    break
+                nxt, best = -1, -1.0
+                for i in range(n):
+                    if labels[s + i] != p:
+                        continue
+                    d2 = (rows[s + i, 0] - rows[cur, 0]) ** 2 + (rows[s + i, 1] - rows[cur, 1]) ** 2
+                    d2 += (rows[s + i, 2] - rows[cur, 2]) ** 2
+                    if d2 < mind[i]:
+                        mind[i] = d2
+                    if mind[i] > best:
+                        best, nxt = mind[i], s + i
+                if nxt < 0 or best < min_extent2:
+                    break
+                cur = nxt
+            count[P] = m
+
+
+def patch_extremes(rows, links, starts, labels, prow, plink, pstarts, k, min_extent):
+    """Represent each contact patch by up to ``k`` of its extreme points.
+
+    A patch smaller than ``min_extent`` (metres, from its patch point) stays one
+    contact (the patch point); a larger one is represented by ``k`` members chosen by
+    farthest-point sampling (the first the farthest from the patch point), stopping
+    early when the next would be within ``min_extent`` of those chosen. Like GraspIt!'s
+    contact regions (the vertices of a face-face contact polygon), this keeps the
+    torsional and tilting resistance of a flat pad on a flat face, which one point per
+    patch loses (two opposed pads would give no force closure at all).
+    Returns ``(rows (M, 7), links (M,), starts (B + 1,))``.
+    """
+    P = len(prow)
+    out = np.zeros((P * k, 7))
+    out_link = np.zeros(P * k, np.int64)
+    count = np.zeros(P, np.int64)
+    if P:
+        _extreme_kernel(
+            rows,
+            links,
+            starts,
+            labels,
+            prow,
+            plink,
+            pstarts,
+            int(k),
+            float(min_extent) ** 2,
+            out,
+            out_link,
+            count,
+        )
+    keep = (np.arange(k)[None, :] < count[:, None]).ravel()
+    per_patch_grasp = np.repeat(np.arange(len(pstarts) - 1), np.diff(pstarts))
+    per_b = np.bincount(per_patch_grasp, weights=count, minlength=len(pstarts) - 1).astype(np.int64)
+    st = np.zeros(len(pstarts), np.int64)
+    st[1:] = np.cumsum(per_b)
+    return out[keep], out_link[keep], st
 
 
 # ====================================================================== exact grid
@@ -1122,6 +1224,7 @@ def close_hand(
     record_trajectory: bool = True,
     trajectory_dt: float = 0.02,
     merge_contacts: bool = True,
+    patch_points: int = 4,
     patch_radius: float | None = None,
 ) -> ClosingResult:
     """Close ``hand`` on ``obj`` from ``q0`` at the poses ``T_object_hand`` (auto-grasp).
@@ -1153,6 +1256,10 @@ def close_hand(
         Merge contact points into patches (``contacts``); raw points in ``raw_contacts``.
     patch_radius : float, optional
         Radius of :func:`~nearcontact.grasp.contacts.merge_patches` (its default if None).
+    patch_points : int
+        Contacts kept per patch (:func:`patch_extremes`): a patch larger than
+        :data:`PATCH_MIN_EXTENT` is represented by up to this many of its extreme points
+        (default 4), a smaller one by its patch point; 1 gives one point per patch.
 
     Returns
     -------
@@ -1343,7 +1450,19 @@ def close_hand(
         from .contacts import DEFAULT_PATCH_RADIUS
 
         radius = DEFAULT_PATCH_RADIUS if patch_radius is None else float(patch_radius)
-        prow, plink, pst = merge_contact_rows(all_rows, all_links, starts, radius)
+        prow, plink, pst, labels = merge_contact_rows(all_rows, all_links, starts, radius)
+        if patch_points > 1:
+            prow, plink, pst = patch_extremes(
+                all_rows,
+                all_links,
+                starts,
+                labels,
+                prow,
+                plink,
+                pst,
+                patch_points,
+                PATCH_MIN_EXTENT,
+            )
         merged = _split_contacts(Contacts, prow, plink, pst)
     else:
         merged = raw
