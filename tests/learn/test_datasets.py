@@ -83,3 +83,15 @@ def test_success_labels_fallback_and_missing_field():
     np.testing.assert_array_equal(success_labels(t, np.arange(3)), [True, False, True])
     with pytest.raises(DatasetError, match="sdf"):
         load_features({"eps_mean": np.zeros(3)}, np.arange(3), FeatureNorm("sdf"))
+
+
+def test_large_inputs_go_to_a_memory_map(monkeypatch):
+    from nearcontact.learn.datasets import FeatureNorm, load_features, make_synthetic_table
+
+    table = make_synthetic_table(16, seed=0)
+    norm = FeatureNorm(feature="sdf")
+    small = load_features(table, np.arange(16), norm)
+    monkeypatch.setenv("NEARCONTACT_MAX_INMEMORY_GB", "0")
+    mapped = load_features(table, np.arange(16), norm)
+    assert isinstance(mapped, np.memmap) and not isinstance(small, np.memmap)
+    np.testing.assert_array_equal(np.asarray(mapped), small)

@@ -265,11 +265,38 @@ def feature_shape(table, norm: FeatureNorm) -> tuple[int, int, int]:
     return (g * (2 if norm.orientation else 1), h, w)
 
 
+#: inputs larger than this many bytes are staged in a disk-backed memory map instead of
+#: RAM (a ``paper``-preset wedge set is ~20 GB); override with NEARCONTACT_MAX_INMEMORY_GB
+MAX_INMEMORY_BYTES = 4 * 1024**3
+
+
+def _input_buffer(shape) -> np.ndarray:
+    """A float32 array for ``shape``: in RAM, or an unlinked temporary memory map if large."""
+    import os
+    import tempfile
+
+    nbytes = int(np.prod(shape, dtype=np.int64)) * 4
+    limit = float(os.environ.get("NEARCONTACT_MAX_INMEMORY_GB", MAX_INMEMORY_BYTES / 1024**3)) * 1024**3
+    if nbytes <= limit:
+        return np.empty(shape, dtype=np.float32)
+    fd, path = tempfile.mkstemp(prefix="nearcontact-inputs-", suffix=".npy")
+    os.close(fd)
+    try:
+        arr = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=tuple(shape))
+    finally:
+        os.unlink(path)  # the mapping keeps the data alive; nothing is left on disk
+    return arr
+
+
 def load_features(table, indices, norm: FeatureNorm, chunk: int = 2048) -> np.ndarray:
-    """Normalised inputs ``(n, C, H, W)`` float32 for rows ``indices``, read chunkwise."""
+    """Normalised inputs ``(n, C, H, W)`` float32 for rows ``indices``, read chunkwise.
+
+    Inputs larger than :data:`MAX_INMEMORY_BYTES` go to a disk-backed memory map (the
+    page cache then holds what fits), so paper-sized wedge sets train on a 24 GB machine.
+    """
     idx = check_indices(indices, require_fields(table, norm.fields))
     C, H, W = feature_shape(table, norm)
-    out = np.empty((len(idx), C, H, W), dtype=np.float32)
+    out = _input_buffer((len(idx), C, H, W))
     for s in range(0, len(idx), chunk):
         sl = idx[s : s + chunk]
         x = take(table[norm.feature], sl)
