@@ -1,0 +1,680 @@
+"""Dataset generation: config -> deterministic task list -> shards -> manifest.
+
+One *task* is one shard: one hand, one object and a range of that object's nominal
+grasps (``shard.grasps`` per shard). The task list is a pure function of the config
+(:func:`plan_tasks`); each nominal grasp's random stream is seeded from the config
+seed and the grasp's key (``SeedSequence(seed, spawn_key=sha256(key))``), so the
+arrays are identical whatever the executor, the number of workers, the shard size or
+the order in which tasks run.
+
+Per nominal grasp (see ``docs/datasets.md``):
+
+1. ``noise.sample`` draws the grasp's ``M`` noisy variations (pose + joint noise,
+   :class:`~nearcontact.grasp.noise.NoiseModel` of the hand with the config's overrides).
+2. Each variation is closed (:func:`~nearcontact.close_hand`); its own epsilon ``eps``
+   (with ``eps_reason``) comes from the contacts after closing; the features are
+   computed at the near-contact configuration ``q``.
+3. Labels: ``per_family`` -- ``eps_mean`` / ``eps_var`` are the mean / population
+   variance of ``eps`` over the family's ``M`` variations, shared by all of them;
+   ``per_variation`` -- each variation is perturbed ``K`` more times (same noise model),
+   closed, and ``eps_mean`` / ``eps_var`` are over those ``K`` (Dex-Net's robust epsilon).
+
+Resume, refusal of foreign directories, locking and full-disk handling are in
+:func:`generate_dataset`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import hashlib
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import DatasetError
+from .config import config_hash, load_config
+from .executors import run_tasks
+from .store import (
+    FEATURE_FIELDS,
+    FORMAT,
+    FORMAT_VERSION,
+    MANIFEST,
+    SHARD_DIR,
+    ShardWriter,
+    open_dataset,
+    read_manifest,
+    sha256_file,
+    write_json_atomic,
+)
+
+#: longest stored ``eps_reason`` (characters)
+REASON_WIDTH = 120
+
+
+# ------------------------------------------------------------------------------ tasks
+
+
+@dataclass(frozen=True)
+class Task:
+    """One shard's worth of work.
+
+    key : "hand/object/g<start>-<stop>"; file : shard file name; hand_index,
+    object_index : positions in the config; start, stop : nominal grasp range of the
+    object; group_offset : dataset-wide group id of grasp 0 of this (hand, object).
+    """
+
+    key: str
+    file: str
+    hand_index: int
+    object_index: int
+    start: int
+    stop: int
+    group_offset: int
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
+
+
+def plan_tasks(cfg: dict) -> list[Task]:
+    """The deterministic task list of a normalised config (hands x objects x grasp ranges)."""
+    n = cfg["grasps"]["per_object"]
+    per = cfg["shard"]["grasps"]
+    tasks = []
+    group = 0
+    for hi, h in enumerate(cfg["hands"]):
+        for oi, o in enumerate(cfg["objects"]):
+            for start in range(0, n, per):
+                stop = min(n, start + per)
+                key = f"{h['name']}/{o['name']}/g{start}-{stop}"
+                file = f"{hi:02d}-{_safe(h['name'])}__{oi:03d}-{_safe(o['name'])}__g{start:05d}-{stop:05d}.h5"
+                tasks.append(Task(key, file, hi, oi, start, stop, group))
+            group += n
+    return tasks
+
+
+def seeded_rng(seed: int, key: str) -> np.random.Generator:
+    """Generator for ``key`` under ``seed``: ``SeedSequence(seed, spawn_key=sha256(key)[:4 words])``."""
+    words = np.frombuffer(hashlib.sha256(key.encode()).digest()[:16], dtype="<u4")
+    return np.random.default_rng(
+        np.random.SeedSequence(seed, spawn_key=tuple(int(w) for w in words))
+    )
+
+
+# -------------------------------------------------------------------- pipeline pieces
+# Integration points with the other packages; each is the only place its API is used.
+
+_HANDS: dict = {}
+_OBJECTS: dict = {}
+
+
+def _load_hand(hcfg: dict):
+    key = (hcfg.get("path") or hcfg["name"], hcfg.get("grids"))
+    if key not in _HANDS:
+        from ..hands.loading import load_hand
+
+        _HANDS[key] = load_hand(key[0], grids=key[1])
+    return _HANDS[key]
+
+
+def _load_object(ocfg: dict, hand_span: float):
+    key = (ocfg.get("path") or ocfg["name"], ocfg.get("scale"), round(float(hand_span), 9))
+    if key not in _OBJECTS:
+        from ..geometry.mesh import load_object
+        from ..geometry.prepared import prepare_object
+
+        if ocfg.get("path"):
+            mesh = load_object(ocfg["path"], scale=ocfg.get("scale"))
+            mesh.metadata["name"] = ocfg["name"]
+            src = mesh
+        else:
+            src = ocfg["name"]
+        if len(_OBJECTS) >= 4:  # bounded per-worker cache (TSDFs are large)
+            _OBJECTS.pop(next(iter(_OBJECTS)))
+        _OBJECTS[key] = prepare_object(src, hand_span=hand_span)
+    return _OBJECTS[key]
+
+
+#: config noise key -> NoiseModel field name (``joint_noise`` is handled apart)
+NOISE_FIELDS = {
+    "n_translations": "n_translations",
+    "n_orientations": "n_orientations",
+    "n_joint": "n_joint",
+    "sigma_rpy": "orientation_sigma",
+    "sigma_joint": "joint_sigma",
+    "translation_sigma_fraction": "range_fraction",
+    "side_range": "side_range",
+    "outward_range": "outward_range",
+}
+
+
+def noise_model(hand, cfg: dict, hcfg: dict):
+    """The hand's :class:`~nearcontact.grasp.noise.NoiseModel` with the config's overrides.
+
+    Built-in hands start from ``NoiseModel.for_hand(name)`` (the paper's ranges; no
+    joint noise on the PR2); other hands from ``NoiseModel()``'s defaults (Barrett-like
+    ranges, joint noise on). ``joint_noise: false`` forces ``n_joint = 0``; ``n_joint``
+    only applies to hands with joint noise unless ``joint_noise: true``.
+    """
+    from ..grasp.noise import HAND_NOISE, NoiseModel
+
+    name = hcfg["name"]
+    known = name in HAND_NOISE and not hcfg.get("path")
+    base = NoiseModel.for_hand(name) if known else NoiseModel(hand=name)
+    merged = {}
+    for block in (cfg["noise"], hcfg.get("noise") or {}):
+        merged.update({k: v for k, v in block.items() if v is not None})
+    joint = merged.pop("joint_noise", HAND_NOISE[name][2] if known else True)
+    overrides = {NOISE_FIELDS[k]: v for k, v in merged.items()}
+    if not joint:
+        overrides["n_joint"] = 0
+    elif "n_joint" not in overrides and base.n_joint == 0:
+        overrides["n_joint"] = 150
+    return dataclasses.replace(base, **overrides) if overrides else base
+
+
+def perturbations(noise, hand, T, q0, k: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` perturbations of one variation ``(T (4,4), q0 (n_dof,))`` (per_variation labels).
+
+    Each draws one translation and one orientation from ``noise``'s pose sigmas and,
+    when ``noise.n_joint > 0``, one joint offset (``noise.joint_sigma``, clipped to the
+    DOF limits): ``(k, 4, 4)``, ``(k, n_dof)``.
+    """
+    one = dataclasses.replace(noise, n_translations=1, n_orientations=1, n_joint=0)
+    Ts, qs = [], []
+    for _ in range(k):
+        Tk, qk = one.sample(T, q0, rng)
+        Ts.append(Tk[0])
+        if noise.n_joint > 0:
+            qk = np.clip(
+                qk[0] + rng.normal(0.0, noise.joint_sigma, qk.shape[1]),
+                hand.dof_limits[:, 0],
+                hand.dof_limits[:, 1],
+            )[None]
+        qs.append(qk[0])
+    return np.array(Ts), np.array(qs)
+
+
+def _epsilon_values(contacts, obj, lab: dict) -> tuple[np.ndarray, list[str]]:
+    """Epsilon and reason of each grasp's contacts (label settings ``lab``)."""
+    from ..grasp.quality import dexnet_torque_scale, epsilon_batch, graspit_torque_scale
+
+    if lab["convention"] == "graspit":
+        torque_scale = graspit_torque_scale(obj.mesh, obj.center_of_mass)
+    else:
+        torque_scale = dexnet_torque_scale(obj.mesh)
+    results = epsilon_batch(
+        list(contacts),
+        center=obj.center_of_mass,
+        torque_scale=torque_scale,
+        n_threads=1,
+        mu=lab["mu"],
+        n_edges=lab["n_edges"],
+        norm=lab["norm"],
+        convention=lab["convention"],
+        failure_value=lab["failure_value"],
+    )
+    values = np.array([float(r.value) for r in results], dtype=np.float64)
+    return values, [str(r.reason)[:REASON_WIDTH] for r in results]
+
+
+def _close(hand, obj, T, q0, *, trajectory: bool = True):
+    from ..grasp.closing import close_hand
+
+    return close_hand(hand, obj, T, q0, record_trajectory=trajectory)
+
+
+def _features(hand, obj, T, q, res, feats: dict) -> dict:
+    out = {}
+    if feats["sdf"]:
+        from ..features.signed_distance import signed_distance_feature
+
+        if feats["orientation"]:
+            out["sdf"], out["sdf_orientation"] = signed_distance_feature(
+                hand, obj.sdf, T, q, return_orientation=True
+            )
+        else:
+            out["sdf"] = signed_distance_feature(hand, obj.sdf, T, q)
+    if feats["wedge"]:
+        from ..features.wedge import wedge_feature
+
+        kw = {"max_distance": feats["wedge_max_range"]} if feats["wedge_max_range"] else {}
+        if feats["orientation"]:
+            out["wedge"], det = wedge_feature(
+                hand, obj.caster, T, q, feats["n_rays"], return_details=True, **kw
+            )
+            out["wedge_orientation"] = det.ray_orientation
+        else:
+            out["wedge"] = wedge_feature(hand, obj.caster, T, q, feats["n_rays"], **kw)
+    if feats["temporal"]:
+        from ..features.temporal import temporal_features
+
+        # frames evenly spaced from the pre-shape to the near-contact configuration
+        traj = np.asarray(res.trajectory_q, dtype=np.float64)  # (B, S, n_dof)
+        last = np.asarray(res.near_contact_index, dtype=np.int64)
+        steps = feats["temporal_steps"]
+        frames = np.rint(np.linspace(0.0, 1.0, steps)[None] * last[:, None]).astype(np.int64)
+        seq = np.take_along_axis(traj, frames[:, :, None], axis=1)  # (B, steps, n_dof)
+        out["temporal_sdf"] = temporal_features(hand, obj.sdf, T, seq, feature="sdf")
+    return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
+
+
+def grasp_samples(cfg: dict, hand, obj, hcfg: dict, T0, q00, rng, batch: int):
+    """Yield the samples of one nominal grasp ``(T0 (4,4), q00 (n_dof,))`` batch by batch.
+
+    Each batch is a dict of per-sample arrays (see :data:`nearcontact.data.store.FIELDS`,
+    without the family labels in ``per_family`` mode); the last item yielded is the
+    ``(eps_mean, eps_var)`` pair for ``per_family`` (or ``None``).
+    """
+    lab = cfg["label"]
+    noise = noise_model(hand, cfg, hcfg)
+    T_var, q_var = noise.sample(T0, q00, rng, dof_limits=hand.dof_limits)
+    M = len(T_var)
+    perturb = lab["mode"] == "per_variation"
+    all_eps = []
+    for a in range(0, M, batch):
+        b = min(M, a + batch)
+        T, q0 = T_var[a:b], q_var[a:b]
+        res = _close(hand, obj, T, q0, trajectory=cfg["features"]["temporal"])
+        eps, reasons = _epsilon_values(res.contacts, obj, lab)
+        q_near = np.asarray(res.near_contact_q, dtype=np.float64)
+        cols = _features(hand, obj, T, q_near, res, cfg["features"])
+        cols.update(
+            eps=eps,
+            eps_reason=np.array(reasons),
+            variation=np.arange(a, b, dtype=np.int64),
+            T_object_hand=np.asarray(T, dtype=np.float64),
+            q0=np.asarray(q0, dtype=np.float64),
+            q=q_near,
+            q_final=np.asarray(res.q, dtype=np.float64),
+        )
+        if perturb:
+            Ts, qs = [], []
+            for i in range(b - a):
+                Tk, qk = perturbations(noise, hand, T[i], q0[i], lab["k"], rng)
+                Ts.append(Tk)
+                qs.append(qk)
+            k = lab["k"]
+            res_k = _close(hand, obj, np.concatenate(Ts), np.concatenate(qs), trajectory=False)
+            eps_k = _epsilon_values(res_k.contacts, obj, lab)[0].reshape(b - a, k)
+            cols["eps_mean"] = eps_k.mean(axis=1)
+            cols["eps_var"] = eps_k.var(axis=1)
+        all_eps.append(eps)
+        yield cols
+    if not perturb:
+        e = np.concatenate(all_eps)
+        yield (float(e.mean()), float(e.var()))
+    else:
+        yield None
+
+
+def _nominal(cfg: dict, hand, obj, hcfg: dict, ocfg: dict):
+    from ..grasp.sampling import nominal_grasps
+
+    rng = seeded_rng(cfg["seed"], f"nominal/{hcfg['name']}/{ocfg['name']}")
+    g = cfg["grasps"]
+    return nominal_grasps(
+        hand, obj, g["per_object"], rng, approaches=tuple(g["approaches"]), standoff=g["standoff"]
+    )
+
+
+def _disk_error(path, exc: OSError) -> DatasetError:
+    what = "disk full" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else "write failed"
+    return DatasetError(
+        f"{path}: {what} while writing ({exc.strerror or exc}); complete shards and the "
+        "manifest are intact; free space and re-run the same command to resume"
+    )
+
+
+def run_task(cfg: dict, out_dir: str, task: Task) -> dict:
+    """Compute one task and write its shard; return its manifest record.
+
+    Pure in its inputs (the arrays depend only on ``cfg`` and ``task``). The shard is
+    written as ``<file>.tmp-<pid>`` and renamed when complete.
+    """
+    t_start = time.perf_counter()
+    hcfg = cfg["hands"][task.hand_index]
+    ocfg = cfg["objects"][task.object_index]
+    hand = _load_hand(hcfg)
+    obj = _load_object(ocfg, hand.span)
+    nominal = _nominal(cfg, hand, obj, hcfg, ocfg)
+    T_nom = np.asarray(nominal.T_object_hand)
+    q_nom = np.asarray(nominal.q0)
+    final = Path(out_dir) / SHARD_DIR / task.file
+    attrs = {
+        "task": task.key,
+        "hand": hcfg["name"],
+        "object": ocfg["name"],
+        "grasps": np.array([task.start, task.stop], dtype=np.int64),
+        "config_hash": config_hash(cfg),
+        "format_version": FORMAT_VERSION,
+    }
+    sc = cfg["shard"]
+    object_class = (
+        getattr(obj, "object_class", ocfg["name"]) if not ocfg.get("path") else ocfg["name"]
+    )
+    small: dict[str, list] = {}
+    try:
+        with ShardWriter(
+            final, attrs, compression=sc["compression"], level=sc["compression_level"]
+        ) as w:
+            for g in range(task.start, task.stop):
+                rng = seeded_rng(cfg["seed"], f"grasp/{hcfg['name']}/{ocfg['name']}/{g}")
+                n_g = 0
+                for item in grasp_samples(
+                    cfg, hand, obj, hcfg, T_nom[g], q_nom[g], rng, sc["batch"]
+                ):
+                    if isinstance(item, dict):
+                        big = {k: v for k, v in item.items() if k in FEATURE_FIELDS}
+                        w.append(big)
+                        for k, v in item.items():
+                            if k not in big:
+                                small.setdefault(k, []).append(v)
+                        n_g += len(item["eps"])
+                    elif item is not None:
+                        small.setdefault("eps_mean", []).append(np.full(n_g, item[0]))
+                        small.setdefault("eps_var", []).append(np.full(n_g, item[1]))
+                small.setdefault("group", []).append(
+                    np.full(n_g, task.group_offset + g, dtype=np.int64)
+                )
+                for name, value in (
+                    ("object", ocfg["name"]),
+                    ("object_class", object_class),
+                    ("hand", hcfg["name"]),
+                ):
+                    small.setdefault(name, []).append(np.array([value] * n_g))
+            w.append({k: np.concatenate(v) for k, v in small.items()})
+            digest, n, size = w.commit()
+    except OSError as exc:
+        raise _disk_error(final, exc) from exc
+    return {
+        "file": task.file,
+        "sha256": digest,
+        "n_samples": n,
+        "bytes": size,
+        "hand": hcfg["name"],
+        "object": ocfg["name"],
+        "grasps": [task.start, task.stop],
+        "seconds": round(time.perf_counter() - t_start, 3),
+        "worker_peak_rss_mb": round(_peak_rss_mb(), 1),
+    }
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MB; Linux ru_maxrss is in kB)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / 1024.0 if sys.platform != "darwin" else r / 2**20
+
+
+# ------------------------------------------------------------------------ provenance
+
+
+def git_commit() -> str | None:
+    """``git rev-parse HEAD`` of the repository holding this package, else ``None``."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    sha = out.stdout.strip()
+    return sha if out.returncode == 0 and len(sha) == 40 else None
+
+
+def git_dirty() -> bool | None:
+    """Whether the package's repository has uncommitted changes (None outside git)."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip()) if out.returncode == 0 else None
+
+
+def provenance(cfg: dict) -> dict:
+    import h5py
+
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "name": cfg["name"],
+        "config": cfg,
+        "config_hash": config_hash(cfg),
+        "seed": cfg["seed"],
+        "version": __version__,
+        "git_commit": git_commit(),
+        "git_dirty": git_dirty(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "h5py": h5py.__version__,
+        "platform": platform.platform(),
+    }
+
+
+# ---------------------------------------------------------------------------- driver
+
+
+@contextlib.contextmanager
+def _lock(root: Path):
+    import fcntl
+
+    path = root / ".lock"
+    f = open(path, "a+")
+    try:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise DatasetError(
+                f"{root}: another `nearcontact generate` is writing this dataset"
+            ) from None
+        yield
+    finally:
+        f.close()
+
+
+def _check_target(root: Path, chash: str) -> dict | None:
+    """The existing manifest of ``root`` (None if new); refuse foreign directories."""
+    if not root.exists():
+        return None
+    if not root.is_dir():
+        raise DatasetError(f"{root}: exists and is not a directory")
+    if (root / MANIFEST).exists():
+        m = read_manifest(root)
+        if m.get("config_hash") != chash:
+            raise DatasetError(
+                f"{root}: holds a dataset of another config (name {m.get('name')!r}, hash "
+                f"{str(m.get('config_hash'))[:12]}, this config {chash[:12]}); refusing to touch "
+                "it -- choose another --out directory"
+            )
+        return m
+    entries = [p.name for p in root.iterdir() if p.name not in (".lock", SHARD_DIR)]
+    shards = root / SHARD_DIR
+    if entries or (shards.exists() and any(shards.iterdir())):
+        raise DatasetError(
+            f"{root}: not empty and not a nearcontact dataset; refusing to write there"
+        )
+    return None
+
+
+def _adopt(path: Path, task: Task, chash: str) -> dict | None:
+    """Record for a final-named shard that the manifest missed (killed before the update)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            a = dict(f.attrs)
+            if a.get("config_hash") != chash or a.get("task") != task.key:
+                return None
+            n = int(a["n_samples"])
+            hand, obj = str(a["hand"]), str(a["object"])
+    except Exception:
+        return None
+    return {
+        "file": task.file,
+        "sha256": sha256_file(path),
+        "n_samples": n,
+        "bytes": path.stat().st_size,
+        "hand": hand,
+        "object": obj,
+        "grasps": [task.start, task.stop],
+    }
+
+
+def scan_shards(
+    root: Path, tasks: list[Task], manifest: dict, chash: str
+) -> tuple[dict, list[Task]]:
+    """Split ``tasks`` into verified complete shards (records) and tasks still to run.
+
+    Removes temporary files and corrupt or foreign shards.
+    """
+    shard_dir = root / SHARD_DIR
+    for p in shard_dir.glob("*.tmp-*"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+    known = manifest.get("shards", {})
+    done, todo = {}, []
+    for t in tasks:
+        path = shard_dir / t.file
+        rec = known.get(t.key)
+        if path.is_file():
+            if (
+                rec is not None
+                and path.stat().st_size == rec["bytes"]
+                and sha256_file(path) == rec["sha256"]
+            ):
+                done[t.key] = rec
+                continue
+            if rec is None:
+                rec = _adopt(path, t, chash)
+                if rec is not None:
+                    done[t.key] = rec
+                    continue
+            path.unlink()
+        todo.append(t)
+    return done, todo
+
+
+def generate_dataset(
+    config,
+    out_dir,
+    executor: str = "serial",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+    *,
+    seed: int | None = None,
+):
+    """Generate (or resume) a dataset; return it opened (:class:`~nearcontact.data.store.Dataset`).
+
+    Parameters
+    ----------
+    config : dict, path or preset name
+        Validated first (:class:`~nearcontact.errors.ConfigError` before any work).
+    out_dir : path
+        New or empty directory, or a dataset of the *same* config (resumed: complete
+        shards whose sha256 verifies are kept, partial / corrupt ones regenerated).
+        A directory of another config is refused (:class:`DatasetError`), untouched.
+    executor : "serial" | "process" | "ray"; workers : processes (default: all cores);
+    ray_address : Ray cluster to join (default: start a local one).
+    progress : show a tqdm bar (shards, samples/s, ETA).
+    seed : overrides the config's seed.
+    """
+    from .executors import EXECUTORS
+
+    cfg = load_config(config, seed=seed)
+    if executor not in EXECUTORS:
+        raise DatasetError(f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
+    chash = config_hash(cfg)
+    root = Path(out_dir).expanduser().resolve()
+    manifest = _check_target(root, chash)
+    tasks = plan_tasks(cfg)
+    try:
+        (root / SHARD_DIR).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _disk_error(root, exc) from exc
+    with _lock(root):
+        if manifest is None:
+            manifest = provenance(cfg)
+            manifest.update(n_tasks=len(tasks), complete=False, shards={})
+            try:
+                write_json_atomic(root / MANIFEST, manifest)
+            except OSError as exc:
+                raise _disk_error(root / MANIFEST, exc) from exc
+        done, todo = scan_shards(root, tasks, manifest, chash)
+        manifest["shards"] = done
+        manifest["complete"] = not todo
+        manifest["n_tasks"] = len(tasks)
+        _save(root, manifest)
+        bar = _progress(progress, len(tasks), len(done))
+        t0, produced = time.perf_counter(), [0]
+
+        def on_result(task, rec):
+            manifest["shards"][task.key] = rec
+            _save(root, manifest)
+            produced[0] += rec["n_samples"]
+            if bar is not None:
+                rate = produced[0] / max(time.perf_counter() - t0, 1e-9)
+                bar.set_postfix_str(f"{rate:.1f} samples/s", refresh=False)
+                bar.update(1)
+
+        try:
+            fn = partial(run_task, cfg, str(root))
+            run_tasks(
+                fn, todo, on_result, executor=executor, workers=workers, ray_address=ray_address
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        manifest["complete"] = len(manifest["shards"]) == len(tasks)
+        manifest["updated"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        _save(root, manifest)
+    return open_dataset(root)
+
+
+def _save(root: Path, manifest: dict) -> None:
+    try:
+        write_json_atomic(root / MANIFEST, manifest)
+    except OSError as exc:
+        raise _disk_error(root / MANIFEST, exc) from exc
+
+
+def _progress(enabled: bool, total: int, initial: int):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="shard",
+        desc="generate",
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+
+
+__all__ = ["Task", "generate_dataset", "plan_tasks", "run_task", "seeded_rng"]
