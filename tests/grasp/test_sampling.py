@@ -63,3 +63,17 @@ def test_variety(obj):
 def test_bad_input(obj):
     with pytest.raises(GraspError, match="unknown approach"):
         nominal_grasps(nc.load_hand("pr2"), obj, 2, 0, approaches=("diagonal",))
+
+
+def test_nominal_grasps_touch_the_object():
+    """Every nominal grasp closes onto the object (no fingers closing on air)."""
+    import nearcontact as nc
+
+    hand = nc.load_hand("barrett")
+    obj = nc.prepare_object("cube-m", hand_span=hand.span)
+    g = nc.nominal_grasps(hand, obj, 6, 1)
+    res = nc.close_hand(hand, obj, g.T_object_hand, g.q0, record_trajectory=False)
+    assert all(len(c) > 0 for c in res.contacts)
+    loose = nc.nominal_grasps(hand, obj, 6, 1, min_contact_links=0)
+    res0 = nc.close_hand(hand, obj, loose.T_object_hand, loose.q0, record_trajectory=False)
+    assert sum(len(c) == 0 for c in res0.contacts) >= 1  # without the filter some miss

@@ -29,7 +29,8 @@ Standoff
     until no link is within ``clearance`` (1 mm) of the object. So the palm is as close
     as the open fingers allow: objects that fit between the fingers start inside the
     hand (a power grasp), larger ones with the closest finger link ``clearance`` to
-    ``clearance + 2 mm`` away. Distances come from
+    ``clearance + 2 mm`` away. Grasps whose closing touches the object with fewer than
+    ``min_contact_links`` (1) distinct links are rejected and redrawn. Distances come from
     :func:`~nearcontact.grasp.closing.link_distances` (exact within ~3 mm of the surface,
     a TSDF lower bound beyond). Approach lines that miss the object are redrawn.
 
@@ -137,7 +138,8 @@ def nominal_grasps(
     tolerance: float = 0.0005,
     tilt: float = 0.2,
     offset: float | None = None,
-    max_rounds: int = 10,
+    max_rounds: int = 20,
+    min_contact_links: int = 1,
 ) -> NominalGrasps:
     """Sample ``n`` nominal grasps of ``hand`` around ``obj`` (module docstring).
 
@@ -159,7 +161,13 @@ def nominal_grasps(
     offset : float, metres, optional
         Largest lateral offset of the approach line (default ``0.25 * max_radius``).
     max_rounds : int
-        Redraw rounds for approach lines that miss the object.
+        Redraw rounds for approach lines that miss the object (and rejected grasps).
+    min_contact_links : int
+        Keep only grasps whose closing (:func:`~nearcontact.grasp.closing.close_hand`
+        from the pre-shape) touches the object with at least this many distinct links:
+        a nominal grasp is one that grasps (the paper's pre-shapes were chosen so). An
+        object too wide for the open hand otherwise gets a palm backed off until the
+        fingertips clear it, and the fingers close on air. 0 keeps every placed grasp.
 
     Returns
     -------
@@ -225,6 +233,14 @@ def nominal_grasps(
         d, ok = _approach(
             hand, obj, T, Q, standoff, clearance, tolerance, start + R_obj + reach, link_distances
         )
+        if min_contact_links > 0 and ok.any():
+            from .closing import close_hand
+
+            cand = np.nonzero(ok)[0]
+            res = close_hand(hand, obj, T[cand], Q[cand], record_trajectory=False)
+            grasping = np.array([len(np.unique(c.link)) >= min_contact_links for c in res.contacts])
+            ok = np.zeros_like(ok)
+            ok[cand[grasping]] = True
         for i in np.nonzero(ok)[0][:need]:
             Ts.append(T[i])
             Qs.append(Q[i])
@@ -234,7 +250,8 @@ def nominal_grasps(
     if len(Ts) < n:
         raise GraspError(
             f"could only place {len(Ts)} of {n} nominal grasps of '{hand.name}' on the object "
-            f"in {max_rounds} rounds (approach lines kept missing it; reduce offset)"
+            f"in {max_rounds} rounds (approach lines kept missing it, or closing touched it "
+            f"with fewer than {min_contact_links} links; reduce offset or min_contact_links)"
         )
     return NominalGrasps(
         np.asarray(Ts).reshape(-1, 4, 4),
