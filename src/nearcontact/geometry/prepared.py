@@ -15,7 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ..conventions import DEFAULT_VOXEL_SIZE
+from ..conventions import DEFAULT_VOLUME_SIDE, DEFAULT_VOXEL_SIZE
+
+#: default TSDF truncation of a prepared object (metres): near-contact distances of the
+#: palm and the far links reach several centimetres, which a smaller band would clamp
+DEFAULT_TRUNCATION = 0.05
 from .mesh import load_object, object_name
 from .shapes import shape_class
 
@@ -67,7 +71,12 @@ def prepare_object(
     ``mesh_or_name`` may be a :class:`PreparedObject` (returned unchanged), a
     ``trimesh.Trimesh`` (validated, used as-is in its own frame when already
     validated by :func:`load_object`), a shape name or a file path.
-    ``hand_span`` (metres) sizes the TSDF volume as in the paper.
+    ``hand_span`` (metres) sizes the TSDF volume as in the paper (side = max(hand span,
+    object extent + hand span / 5)), but never below the paper's 0.60 m field: the
+    ``span`` of a hand (largest fingertip distance when open, 0.12 m for the Barrett) is
+    much smaller than the region its grid points sweep, and points outside the volume
+    would be clamped onto its boundary. ``truncation`` defaults to
+    :data:`DEFAULT_TRUNCATION` (5 cm).
     """
     from .raycast import RayCaster
     from .sdf import SignedDistanceField
@@ -80,8 +89,13 @@ def prepare_object(
         mesh = load_object(mesh_or_name)
     com = np.asarray(mesh.center_mass, dtype=np.float64)
     max_radius = float(np.linalg.norm(mesh.vertices - com, axis=1).max())
+    volume_span = max(float(hand_span or 0.0), DEFAULT_VOLUME_SIDE)
     sdf = SignedDistanceField.from_mesh(
-        mesh, voxel_size=voxel_size, extent=extent, truncation=truncation, hand_span=hand_span
+        mesh,
+        voxel_size=voxel_size,
+        extent=extent,
+        truncation=DEFAULT_TRUNCATION if truncation is None else truncation,
+        hand_span=volume_span,
     )
     caster = RayCaster(mesh, backend=backend)
     return PreparedObject(object_name(mesh), mesh, sdf, caster, com, max_radius)
