@@ -200,7 +200,9 @@ def bench_autograsp(quick: bool = False, seed: int = 0) -> dict:
 
 def bench_expected_epsilon(quick: bool = False, seed: int = 0) -> dict:
     """Expected epsilon over the paper's 1,430 variations of one Barrett grasp, target
-    <= 5 s (closing + epsilon of every variation; warm-up on a small noise model)."""
+    <= 5 s (closing + epsilon of every variation; warm-up on a small noise model).
+    Wall and CPU (``time.process_time``, all threads) seconds; on a shared machine the
+    CPU figure is the steadier one."""
     from nearcontact.grasp.noise import NoiseModel, expected_epsilon
 
     hand, obj, T0, _, _ = _barrett_cage_setup(20, seed)
@@ -209,17 +211,19 @@ def bench_expected_epsilon(quick: bool = False, seed: int = 0) -> dict:
     noise = NoiseModel.for_hand("barrett")
     if quick:
         noise = NoiseModel.for_hand("barrett", n_translations=5, n_orientations=16, n_joint=30)
-    times, ee = [], None
+    times, cpus, ee = [], [], None
     for _ in range(1 if quick else 3):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         ee = expected_epsilon(hand, obj, T0, noise=noise, rng=np.random.default_rng(seed))
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     times.sort()
     return {
         "method": "median wall time of expected_epsilon (close all variations + epsilon)",
         "n_variations": ee.n,
         "median_s": times[len(times) // 2],
         "spread_s": [times[0], times[-1]],
+        "cpu_s_median": sorted(cpus)[len(cpus) // 2],
         "target_s": 5.0,
         "mean_epsilon": ee.mean,
         "variance": ee.variance,

@@ -198,7 +198,7 @@ def _grid_min_d2(V, F, lo, c, nx, ny, nz, delta, cellD2):
 
 
 @njit(cache=True)
-def _grid_fill(V, F, lo, c, nx, ny, nz, delta, r, limit, cellD2, counts, starts, tris, fill):
+def _grid_fill(V, F, lo, c, nx, ny, nz, delta, r, limit, cellD2, counts, starts, tris, tdist, fill):
     """Count (fill=False) or store (fill=True) the candidate triangles of each cell."""
     for t in range(F.shape[0]):
         mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
@@ -227,11 +227,24 @@ def _grid_fill(V, F, lo, c, nx, ny, nz, delta, r, limit, cellD2, counts, starts,
                     if d <= D + 2.0 * r:
                         if fill:
                             tris[starts[cid] + counts[cid]] = t
+                            tdist[starts[cid] + counts[cid]] = d
                         counts[cid] += 1
 
 
+@njit(cache=True)
+def _sort_cells(starts, tris, tdist):
+    """Sort each cell's candidates by their distance from the cell centre."""
+    for cid in range(starts.shape[0] - 1):
+        s = starts[cid]
+        e = starts[cid + 1]
+        if e - s > 1:
+            o = np.argsort(tdist[s:e], kind="mergesort")
+            tris[s:e] = tris[s:e][o]
+            tdist[s:e] = tdist[s:e][o]
+
+
 @njit(cache=True, inline="always")
-def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, V, F, fn, en, vn):
+def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, cdist, V, F, fn, en, vn):
     """Exact signed distance via the candidate grid.
 
     Returns (found, d, qx, qy, qz, tri); found is False when the point's cell holds no
@@ -247,13 +260,23 @@ def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, V, F, fn, en, 
     e = cstart[cid + 1]
     if e == s:
         return False, 0.0, 0.0, 0.0, 0.0, -1
+    # candidates are sorted by their distance from the cell centre (cdist): once
+    # cdist - |p - centre| exceeds the best distance no later candidate can be closer
+    inv = 1.0 / inv_c
+    ex = px - (lo[0] + (i + 0.5) * inv)
+    ey = py - (lo[1] + (j + 0.5) * inv)
+    ez = pz - (lo[2] + (k + 0.5) * inv)
+    rp = math.sqrt(ex * ex + ey * ey + ez * ez) + 1e-9
     best = np.inf
+    best_d = np.inf
     bx = 0.0
     by = 0.0
     bz = 0.0
     bt = -1
     breg = 0
     for m in range(s, e):
+        if cdist[m] - rp > best_d:
+            break
         t = ctris[m]
         a = F[t, 0]
         b = F[t, 1]
@@ -265,6 +288,7 @@ def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, V, F, fn, en, 
         d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
         if d2 < best:
             best = d2
+            best_d = math.sqrt(d2)
             bx = qx
             by = qy
             bz = qz
@@ -325,14 +349,15 @@ def _coarse_lb(px, py, pz, alo, ahi, tv, to, tinv_h, eps):
 
 @njit(cache=True, inline="always")
 def _point_lb(
-    px, py, pz, alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, V, F, fn, en, vn
-):  # noqa: E501
+    px, py, pz, alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn,
+    en, vn,
+):  # fmt: skip
     """Lower bound of the signed distance of p to the object; exact within the band."""
     a = _aabb_dist(px, py, pz, alo, ahi)
     s = _tsdf(px, py, pz, tv, to, tinv_h)
     if a > band or s - eps > band:
         return max(a, s - eps)
-    found, d, _, _, _, _ = _exact(px, py, pz, glo, ginv, gdims, 0, gst, gtr, V, F, fn, en, vn)
+    found, d, _, _, _, _ = _exact(px, py, pz, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn)
     if found:
         return d
     if s > 0.0:
@@ -340,102 +365,349 @@ def _point_lb(
     return min(s - eps, -band)
 
 
+@njit(cache=True)
+def _link_eval(
+    T, li, Vc, vlink,
+    pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
+    half_thr, scratch,
+):  # fmt: skip
+    """One link at pose ``T`` (3 x 4, object frame): (distance lower bound, safe step).
+
+    ``Vc`` (K,) cluster speed bounds, ``vlink`` the link's largest; ``scratch`` (K,)."""
+    nf = feats.shape[0]
+    dmin = np.inf
+    for k in range(link_cl[li], link_cl[li + 1]):
+        c0 = cl_center[k, 0]
+        c1 = cl_center[k, 1]
+        c2 = cl_center[k, 2]
+        x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
+        y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
+        z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
+        lbc = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k]
+        if lbc > band:
+            dk = lbc
+        else:
+            dk = np.inf
+            for m in range(cl_start[k], cl_start[k + 1]):
+                p0 = pts[m, 0]
+                p1 = pts[m, 1]
+                p2 = pts[m, 2]
+                x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
+                y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
+                z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
+                d = _point_lb(
+                    x, y, z, alo, ahi, tv, to, tinv_h, eps, band,
+                    glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+                )  # fmt: skip
+                if d < dk:
+                    dk = d
+        scratch[k] = dk
+        if dk < dmin:
+            dmin = dk
+    guard = dmin < band + spacing[li]
+    dg = np.inf  # nearest object feature found within the band
+    if guard and nf > 0 and l_has[li]:
+        # inverse of T: R^T, -R^T t
+        for f in range(nf):
+            f0 = feats[f, 0] - T[0, 3]
+            f1 = feats[f, 1] - T[1, 3]
+            f2 = feats[f, 2] - T[2, 3]
+            x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
+            y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
+            z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
+            if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > band:
+                continue
+            found, d, _, _, _, _ = _exact(
+                x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
+                lst, ltr, ltd, LV, LF, lfn, len_, lvn,
+            )  # fmt: skip
+            if found and d < dg:
+                dg = d
+    tau = np.inf
+    sub = 0.0 if guard else spacing[li]
+    for k in range(link_cl[li], link_cl[li + 1]):
+        v = Vc[k]
+        if v > 0.0:
+            tk = (scratch[k] - sub - half_thr) / v
+            if tk < tau:
+                tau = tk
+    if guard and vlink > 0.0:
+        # features not found are beyond the band: bound them by the band
+        tk = (min(dg, band) - half_thr) / vlink
+        if tk < tau:
+            tau = tk
+    return min(dmin, dg), tau
+
+
+@njit(cache=True, inline="always")
+def _pose_3x4(T_oh, b, T_hl, li, T):
+    """T = T_oh[b] @ T_hl[li] (top 3 x 4)."""
+    for r in range(3):
+        for cc in range(4):
+            acc = 0.0
+            for m in range(4):
+                acc += T_oh[b, r, m] * T_hl[li, m, cc]
+            T[r, cc] = acc
+
+
 @njit(cache=True, parallel=True)
 def _distance_kernel(
     T_oh, T_hl, link_on, Vc, Vlink,
     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
-    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
-    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, LV, LF, lfn, len_, lvn,
+    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
     half_thr, scratch, out_d, out_tau,
 ):  # fmt: skip
     """Per (grasp, link): distance lower bound (exact near contact) and safe time step."""
     B = T_oh.shape[0]
     L = link_on.shape[1]
-    nf = feats.shape[0]
     for b in prange(B):
+        T = np.empty((3, 4))
         for li in range(L):
             out_d[b, li] = np.inf
             out_tau[b, li] = np.inf
             if not link_on[b, li]:
                 continue
-            # T = T_oh[b] @ T_hl[b, li]  (3 x 4)
-            T = np.empty((3, 4))
-            for r in range(3):
-                for cc in range(4):
-                    acc = 0.0
-                    for m in range(4):
-                        acc += T_oh[b, r, m] * T_hl[b, li, m, cc]
-                    T[r, cc] = acc
-            dmin = np.inf
-            for k in range(link_cl[li], link_cl[li + 1]):
-                c0 = cl_center[k, 0]
-                c1 = cl_center[k, 1]
-                c2 = cl_center[k, 2]
-                x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
-                y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
-                z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
-                lbc = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k]
-                if lbc > band:
-                    dk = lbc
-                else:
-                    dk = np.inf
-                    for m in range(cl_start[k], cl_start[k + 1]):
-                        p0 = pts[m, 0]
-                        p1 = pts[m, 1]
-                        p2 = pts[m, 2]
-                        x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
-                        y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
-                        z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
-                        d = _point_lb(
-                            x, y, z, alo, ahi, tv, to, tinv_h, eps, band,
-                            glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
-                        )  # fmt: skip
-                        if d < dk:
-                            dk = d
-                scratch[b, k] = dk
-                if dk < dmin:
-                    dmin = dk
-            guard = dmin < band + spacing[li]
-            dg = np.inf  # nearest object feature found within the band
-            if guard and nf > 0 and l_has[li]:
-                # inverse of T: R^T, -R^T t
-                for f in range(nf):
-                    f0 = feats[f, 0] - T[0, 3]
-                    f1 = feats[f, 1] - T[1, 3]
-                    f2 = feats[f, 2] - T[2, 3]
-                    x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
-                    y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
-                    z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
-                    if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > band:
-                        continue
-                    found, d, _, _, _, _ = _exact(
-                        x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
-                        lst, ltr, LV, LF, lfn, len_, lvn,
-                    )  # fmt: skip
-                    if found and d < dg:
-                        dg = d
-            out_d[b, li] = min(dmin, dg)
-            tau = np.inf
-            sub = 0.0 if guard else spacing[li]
-            for k in range(link_cl[li], link_cl[li + 1]):
-                v = Vc[b, k]
-                if v > 0.0:
-                    tk = (scratch[b, k] - sub - half_thr) / v
-                    if tk < tau:
-                        tau = tk
-            if guard and Vlink[b, li] > 0.0:
-                # features not found are beyond the band: bound them by the band
-                tk = (min(dg, band) - half_thr) / Vlink[b, li]
-                if tk < tau:
-                    tau = tk
+            _pose_3x4(T_oh, b, T_hl[b], li, T)
+            d, tau = _link_eval(
+                T, li, Vc[b], Vlink[b, li],
+                pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+                alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+                feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF,
+                lfn, len_, lvn, half_thr, scratch[b],
+            )  # fmt: skip
+            out_d[b, li] = d
             out_tau[b, li] = tau
+
+
+@njit(cache=True, inline="always")
+def _fk_one(jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, out, M):
+    """Forward kinematics of one configuration into ``out`` (L, 4, 4) (HandModel's FK)."""
+    for i in range(4):
+        for j in range(4):
+            out[root, i, j] = T_root[i, j]
+    for kk in range(order.shape[0]):
+        k = order[kk]
+        p = parent[k]
+        c = child[k]
+        v = jv[k]
+        if types[k] == 0:
+            s = np.sin(v)
+            c1 = 1.0 - np.cos(v)
+            for i in range(3):
+                for j in range(3):
+                    M[i, j] = origins[k, i, j] + s * RoK[k, i, j] + c1 * RoK2[k, i, j]
+        else:
+            for i in range(3):
+                for j in range(3):
+                    M[i, j] = origins[k, i, j]
+        for i in range(3):
+            acc_t = out[p, i, 3]
+            for m in range(3):
+                acc_t += out[p, i, m] * origins[k, m, 3]
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += out[p, i, m] * M[m, j]
+                out[c, i, j] = acc
+            out[c, i, 3] = acc_t
+        if types[k] == 1:
+            for i in range(3):
+                d = 0.0
+                for m in range(3):
+                    d += out[c, i, m] * axes[k, m]
+                out[c, i, 3] += d * v
+        out[c, 3, 0] = 0.0
+        out[c, 3, 1] = 0.0
+        out[c, 3, 2] = 0.0
+        out[c, 3, 3] = 1.0
+
+
+@njit(cache=True, parallel=True)
+def _close_kernel(
+    T_oh, q, q_start, active, reason, frozen, fval, frozen_q, t_first, n_iter,
+    vel, target, jdof, jmult, joff, jlo, jhi, absmv, U, has_mesh, Rsp, link_group,
+    dof_group, n_groups, breakaway, max_steps, thr,
+    order, parent, child, types, origins, axes, RoK, RoK2, T_root, root,
+    pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
+):  # fmt: skip
+    """The advancement loop of :func:`close_hand`, one grasp per thread (state in place)."""
+    B = T_oh.shape[0]
+    J = jdof.shape[0]
+    L = has_mesh.shape[0]
+    D = vel.shape[0]
+    K = cl_radius.shape[0]
+    half = 0.5 * thr
+    for b in prange(B):
+        jv = np.empty(J)
+        mov = np.zeros(J, np.bool_)
+        drv = np.zeros(J, np.bool_)
+        w = np.zeros(J)
+        T_hl = np.empty((L, 4, 4))
+        M = np.empty((3, 3))
+        T = np.empty((3, 4))
+        Vc = np.zeros(K)
+        scr = np.zeros(max(K, 1))
+        dl = np.empty(L)
+        taul = np.empty(L)
+        on = np.zeros(L, np.bool_)
+        hit = np.zeros(L, np.bool_)
+        brk = np.zeros(L, np.bool_)
+        act = np.zeros(D, np.bool_)
+        tg = np.empty(max(n_groups, 1))
+        it = 0
+        while it < max_steps:
+            any_act = False
+            for dd in range(D):
+                act[dd] = active[b, dd]
+                if act[dd]:
+                    any_act = True
+            if not any_act:
+                break
+            it += 1
+            # joint values (hg.joint_values), moving joints and links
+            for j in range(J):
+                if jdof[j] >= 0:
+                    x = q[b, jdof[j]] * jmult[j] + joff[j]
+                else:
+                    x = 0.0 + joff[j]
+                x = min(max(x, jlo[j]), jhi[j])
+                jv[j] = fval[b, j] if frozen[b, j] else x
+                mov[j] = jdof[j] >= 0 and act[max(jdof[j], 0)] and not frozen[b, j]
+                w[j] = absmv[j] if mov[j] else 0.0
+            for li in range(L):
+                o = False
+                if has_mesh[li]:
+                    for j in range(J):
+                        if mov[j] and U[j, li]:
+                            o = True
+                            break
+                on[li] = o
+            _fk_one(
+                jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, T_hl, M
+            )
+            for k in range(K):
+                acc = 0.0
+                for j in range(J):
+                    acc += w[j] * Rsp[j, k]
+                Vc[k] = acc
+            any_contact = False
+            for li in range(L):
+                dl[li] = np.inf
+                taul[li] = np.inf
+                if not on[li]:
+                    continue
+                vlink = 0.0
+                for k in range(link_cl[li], link_cl[li + 1]):
+                    if Vc[k] > vlink:
+                        vlink = Vc[k]
+                _pose_3x4(T_oh, b, T_hl, li, T)
+                d, tau = _link_eval(
+                    T, li, Vc, vlink,
+                    pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+                    alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn,
+                    en, vn, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst,
+                    ltr, ltd, LV, LF, lfn, len_, lvn, half, scr,
+                )  # fmt: skip
+                dl[li] = d
+                taul[li] = tau
+                if d <= thr:
+                    any_contact = True
+            # ---- stop / breakaway logic (snapshot of act / frozen as in the batch code)
+            if any_contact:
+                frz0 = frozen[b].copy()
+                for dd in range(D):
+                    if not act[dd]:
+                        continue
+                    for j in range(J):
+                        drv[j] = jdof[j] == dd and not frz0[j]
+                    any_hit = False
+                    for li in range(L):
+                        h = False
+                        if on[li] and dl[li] <= thr:
+                            for j in range(J):
+                                if drv[j] and U[j, li]:
+                                    h = True
+                                    break
+                        hit[li] = h
+                        if h:
+                            any_hit = True
+                    if not any_hit:
+                        continue
+                    t_ev = abs(q[b, dd] - q_start[b, dd]) / abs(vel[dd])
+                    if t_ev < t_first[b]:
+                        t_first[b] = t_ev
+                    stop_b = False
+                    for li in range(L):
+                        others = False
+                        if breakaway[dd] and hit[li]:
+                            for j in range(J):
+                                if drv[j] and not U[j, li]:
+                                    others = True
+                                    break
+                        brk[li] = hit[li] and others
+                        if hit[li] and not others:
+                            stop_b = True
+                    if not stop_b:
+                        for j in range(J):
+                            if not drv[j]:
+                                continue
+                            fz = False
+                            for li in range(L):
+                                if brk[li] and U[j, li]:
+                                    fz = True
+                                    break
+                            if fz:
+                                frozen[b, j] = True
+                                fval[b, j] = jv[j]
+                                frozen_q[b, j] = q[b, dd]
+                    else:
+                        active[b, dd] = False
+                        reason[b, dd] = 1  # _CONTACT
+                for dd in range(D):
+                    act[dd] = active[b, dd]
+                for j in range(J):
+                    mov[j] = jdof[j] >= 0 and act[max(jdof[j], 0)] and not frozen[b, j]
+                for li in range(L):
+                    o = False
+                    if has_mesh[li]:
+                        for j in range(J):
+                            if mov[j] and U[j, li]:
+                                o = True
+                                break
+                    on[li] = o
+            # ---- advance each DOF group by its common time step
+            for g in range(n_groups):
+                tg[g] = np.inf
+            for li in range(L):
+                g = link_group[li]
+                if g >= 0 and on[li] and taul[li] < tg[g]:
+                    tg[g] = taul[li]
+            for dd in range(D):
+                g = dof_group[dd]
+                if g < 0 or not act[dd]:
+                    continue
+                t = max(tg[g], 0.0)
+                new = q[b, dd] + vel[dd] * t
+                sgn = 1.0 if vel[dd] > 0 else -1.0
+                if (new - target[dd]) * sgn >= -1e-12:
+                    q[b, dd] = target[dd]
+                    active[b, dd] = False
+                    reason[b, dd] = 2  # _LIMIT
+                else:
+                    q[b, dd] = new
+        n_iter[b] = it
 
 
 @njit(cache=True, parallel=True)
 def _contact_kernel(
     pairs, T_oh, T_hl, pts, link_pt, alo, ahi, tv, to, tinv_h, eps, band,
-    glo, ginv, gdims, gst, gtr, V, F, fn, en, vn,
-    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, LV, LF, lfn, len_, lvn,
+    glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
     thr, counts, offsets, out, fill,
 ):  # fmt: skip
     """Contacts of (grasp, link) pairs: count (fill=False) or write rows of
@@ -461,7 +733,7 @@ def _contact_kernel(
             y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
             z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
             found, d, qx, qy, qz, t = _exact(
-                x, y, z, glo, ginv, gdims, 0, gst, gtr, V, F, fn, en, vn
+                x, y, z, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn
             )
             if not found or d > thr:
                 continue
@@ -497,7 +769,7 @@ def _contact_kernel(
                     continue
                 found, d, qx, qy, qz, t = _exact(
                     x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
-                    lst, ltr, LV, LF, lfn, len_, lvn,
+                    lst, ltr, ltd, LV, LF, lfn, len_, lvn,
                 )  # fmt: skip
                 if not found or d > thr:
                     continue
@@ -789,11 +1061,14 @@ class _MeshIndex:
         dummy = np.zeros(1, np.int64)
         limit = band + r
         args = (V, F, lo, c, int(dims[0]), int(dims[1]), int(dims[2]), delta, r, limit, cellD2)
-        _grid_fill(*args, counts, starts, dummy, False)
+        _grid_fill(*args, counts, starts, dummy, np.zeros(1), False)
         starts[1:] = np.cumsum(counts)
         tris = np.zeros(max(int(starts[-1]), 1), np.int64)
+        tdist = np.zeros(max(int(starts[-1]), 1))
         counts[:] = 0
-        _grid_fill(*args, counts, starts, tris, True)
+        _grid_fill(*args, counts, starts, tris, tdist, True)
+        _sort_cells(starts, tris, tdist)
+        self.tdist = tdist
         self.V, self.F, self.fn, self.en, self.vn = V, F, fn, en, vn
         self.lo, self.inv_c, self.cell, self.dims = lo, 1.0 / c, c, dims
         self.starts, self.tris = starts, tris
@@ -804,17 +1079,17 @@ class _MeshIndex:
         """Exact signed distances ``(n,)`` (NaN where farther than the band) -- for tests."""
         p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         return _query_many(
-            p, self.lo, self.inv_c, self.dims, self.starts, self.tris,
+            p, self.lo, self.inv_c, self.dims, self.starts, self.tris, self.tdist,
             self.V, self.F, self.fn, self.en, self.vn,
         )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
-def _query_many(p, lo, inv_c, dims, st, tr, V, F, fn, en, vn):
+def _query_many(p, lo, inv_c, dims, st, tr, td, V, F, fn, en, vn):
     out = np.empty(p.shape[0])
     for i in prange(p.shape[0]):
         found, d, _, _, _, _ = _exact(
-            p[i, 0], p[i, 1], p[i, 2], lo, inv_c, dims, 0, st, tr, V, F, fn, en, vn
+            p[i, 0], p[i, 1], p[i, 2], lo, inv_c, dims, 0, st, tr, td, V, F, fn, en, vn
         )
         out[i] = d if found else np.nan
     return out
@@ -856,7 +1131,7 @@ class _ObjectGeometry:
         ix = self.index
         return (
             ix.aabb[0], ix.aabb[1], self.tv, self.to, self.tinv_h, self.eps, self.band,
-            ix.lo, ix.inv_c, ix.dims, ix.starts, ix.tris, ix.V, ix.F, ix.fn, ix.en, ix.vn,
+            ix.lo, ix.inv_c, ix.dims, ix.starts, ix.tris, ix.tdist, ix.V, ix.F, ix.fn, ix.en, ix.vn,
         )  # fmt: skip
 
 
@@ -988,6 +1263,16 @@ class _HandGeometry:
                 R[jk, k] = speed  # times |a_j| |v| at run time
             del c
         self.R = R
+        self.breakaway = np.asarray(hand.breakaway, dtype=np.bool_)
+        self.fk_args = (
+            np.asarray(hand._order, np.int64), np.asarray(hand._parent_idx, np.int64),
+            np.asarray(hand._child_idx, np.int64), np.asarray(hand._types, np.int64),
+            np.ascontiguousarray(hand._origins, dtype=np.float64),
+            np.ascontiguousarray(hand._axes, dtype=np.float64),
+            np.ascontiguousarray(hand._RoK, dtype=np.float64),
+            np.ascontiguousarray(hand._RoK2, dtype=np.float64),
+            np.ascontiguousarray(hand._T_hand_root, dtype=np.float64), int(hand._root),
+        )  # fmt: skip
         # ---- DOF groups (DOFs with v != 0 sharing a moved link)
         vel = np.asarray(hand.dof_velocities, float)
         moving_dof = vel != 0
@@ -1020,7 +1305,7 @@ class _HandGeometry:
         gdims = np.ones((L, 3), np.int64)
         cbase = np.zeros(L, np.int64)
         l_has = np.zeros(L, bool)
-        Vs, Fs, fns, ens, vns, sts, trs = [], [], [], [], [], [], []
+        Vs, Fs, fns, ens, vns, sts, trs, tds = [], [], [], [], [], [], [], []
         nv = nt = ncell = nf_tot = 0
         for li, mesh in enumerate(self.link_meshes):
             if not has_mesh[li]:
@@ -1039,6 +1324,7 @@ class _HandGeometry:
             vns.append(ix.vn)
             sts.append(ix.starts[:-1] + nt)
             trs.append(ix.tris[: ix.starts[-1]] + nf_tot)
+            tds.append(ix.tdist[: ix.starts[-1]])
             nv += len(ix.V)
             nf_tot += len(ix.F)
             ncell += len(ix.starts) - 1
@@ -1048,6 +1334,7 @@ class _HandGeometry:
             self.link_index_args = (
                 alo, ahi, glo, ginv, gdims, cbase, l_has, starts,
                 np.ascontiguousarray(np.concatenate(trs).astype(np.int64)) if nt else np.zeros(1, np.int64),
+                np.ascontiguousarray(np.concatenate(tds)) if nt else np.zeros(1),
                 np.concatenate(Vs), np.concatenate(Fs), np.concatenate(fns),
                 np.ascontiguousarray(np.concatenate(ens)), np.concatenate(vns),
             )  # fmt: skip
@@ -1055,7 +1342,7 @@ class _HandGeometry:
             z3 = np.zeros((1, 3))
             self.link_index_args = (
                 alo, ahi, glo, ginv, gdims, cbase, l_has, np.zeros(2, np.int64),
-                np.zeros(1, np.int64), z3, np.zeros((1, 3), np.int64), z3,
+                np.zeros(1, np.int64), np.zeros(1), z3, np.zeros((1, 3), np.int64), z3,
                 np.zeros((1, 3, 3)), z3,
             )  # fmt: skip
 
@@ -1294,11 +1581,7 @@ def close_hand(
     jdof = hg.jdof
     jd_ok = jdof >= 0
     jd_c = np.maximum(jdof, 0)
-    # onehot[j, d]: joint j driven by DOF d
-    onehot = np.zeros((J, D), bool)
-    onehot[np.nonzero(jd_ok)[0], jdof[jd_ok]] = True
     absmv = np.abs(hg.jmult) * np.where(jd_ok, np.abs(vel[jd_c]), 0.0)
-    Uf = hg.U.astype(np.float64)
     K = len(hg.cl_radius)
     oargs = og.args()
     largs = hg.link_index_args
@@ -1318,7 +1601,8 @@ def close_hand(
     def distances(idx, jv, link_on, w):
         T_hl = hand.forward_kinematics_joints(jv)
         nb = len(idx)
-        Vc = w @ hg.R if K else np.zeros((nb, 0))
+        # the steps (tau) are discarded where nothing moves: skip the speed bounds
+        Vc = w @ hg.R if K and w.any() else np.zeros((nb, K))
         Vlink = np.zeros((nb, L))
         for li in range(L):
             a, b_ = hg.link_cl[li], hg.link_cl[li + 1]
@@ -1341,79 +1625,18 @@ def close_hand(
     initial_contact = d0 <= threshold
     initial_collision = (d0 < -threshold).any(axis=1)
     t_first[initial_contact.any(axis=1)] = 0.0
-    link_dist = d0.copy()
 
-    n_it = 0
-    while n_it < max_steps:
-        idx = np.nonzero(active.any(axis=1))[0]
-        if len(idx) == 0:
-            break
-        n_it += 1
-        qa, act, frz, fv = q[idx], active[idx], frozen[idx], fval[idx]
-        jv = hg.joint_values(qa, frz, fv)
-        mov_j = act[:, jd_c] & jd_ok & ~frz  # (nb, J) joint moving
-        link_on = (mov_j.astype(np.float64) @ Uf > 0) & hg.has_mesh
-        w = mov_j * absmv
-        d, tau = distances(idx, jv, link_on, w)
-        link_dist[idx] = np.where(link_on, d, link_dist[idx])
-        # ---- stop / breakaway logic
-        contact = link_on & (d <= threshold)  # (nb, L)
-        if contact.any():
-            notU = ~hg.U
-            for dd in range(D):
-                if not act[:, dd].any():
-                    continue
-                drv = onehot[:, dd][None, :] & ~frz  # (nb, J) unfrozen joints of dd
-                drv_f = drv.astype(np.float64)
-                moved = (drv_f @ Uf) > 0  # (nb, L): link moved by dd
-                hit = contact & moved & act[:, dd, None]
-                if not hit.any():
-                    continue
-                rows_hit = hit.any(axis=1)
-                t_ev = np.abs(qa[:, dd] - q_start[idx, dd]) / abs(vel[dd])
-                t_first[idx[rows_hit]] = np.minimum(t_first[idx[rows_hit]], t_ev[rows_hit])
-                if hand.breakaway[dd]:
-                    others = (drv_f @ notU.astype(np.float64)) > 0  # joints not above l
-                    brk = hit & others
-                    stop_hit = hit & ~others
-                else:
-                    brk = np.zeros_like(hit)
-                    stop_hit = hit
-                stop_b = stop_hit.any(axis=1)
-                fz = ((brk.astype(np.float64) @ Uf.T) > 0) & drv & ~stop_b[:, None]
-                if fz.any():
-                    r_, j_ = np.nonzero(fz)
-                    frozen[idx[r_], j_] = True
-                    fval[idx[r_], j_] = jv[r_, j_]
-                    frozen_q[idx[r_], j_] = qa[r_, dd]
-                srows = idx[stop_b]
-                active[srows, dd] = False
-                reason[srows, dd] = _CONTACT
-            # re-evaluate which links still move after stops/freezes
-            act = active[idx]
-            frz = frozen[idx]
-            mov_j = act[:, jd_c] & jd_ok & ~frz
-            link_on = (mov_j.astype(np.float64) @ Uf > 0) & hg.has_mesh
-        # ---- advance each DOF group by its common time step
-        tau_m = np.where(link_on, tau, np.inf)
-        for g in range(hg.n_groups):
-            links_g = np.nonzero(hg.link_group == g)[0]
-            dofs_g = np.nonzero(hg.dof_group == g)[0]
-            tg = tau_m[:, links_g].min(axis=1) if len(links_g) else np.full(len(idx), np.inf)
-            tg = np.maximum(tg, 0.0)
-            for dd in dofs_g:
-                a_ = act[:, dd]
-                if not a_.any():
-                    continue
-                rows = idx[a_]
-                step = vel[dd] * tg[a_]
-                new = q[rows, dd] + step
-                reached = (new - target[dd]) * np.sign(vel[dd]) >= -1e-12
-                new = np.where(reached, target[dd], new)
-                q[rows, dd] = new
-                stop_rows = rows[reached]
-                active[stop_rows, dd] = False
-                reason[stop_rows, dd] = _LIMIT
+    n_iter = np.zeros(B, np.int64)
+    if B:
+        fk = hg.fk_args
+        _close_kernel(
+            T_oh, q, q_start, active, reason, frozen, fval, frozen_q, t_first, n_iter,
+            vel, target, jdof, hg.jmult, hg.joff, hg.jlo, hg.jhi, absmv, hg.U, hg.has_mesh,
+            hg.R, hg.link_group, hg.dof_group, hg.n_groups, hg.breakaway, int(max_steps),
+            threshold, *fk, hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
+            hg.spacing, *oargs, og.features, *largs,
+        )  # fmt: skip
+    n_it = int(n_iter.max(initial=0))
 
     # ---- final state, contacts
     jv_final = hg.joint_values(q, frozen, fval)
