@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 
 #: training epochs per preset (the paper trains 150)
-PRESET_EPOCHS = {"tiny": 3, "quick": 25, "paper": 150}
+PRESET_EPOCHS = {"tiny": 3, "quick": 15, "paper": 150}
+#: epochs of the Table I models (the quick preset halves them to stay within ~10 minutes)
+PRESET_TABLE1_EPOCHS = {"tiny": 2, "quick": 7, "paper": 150}
 #: augmentation copies per target grasp for GQ Model 3 (paper: 572 -> 7,056, about 12)
-PRESET_AUGMENT = {"tiny": 2, "quick": 4, "paper": 12}
+PRESET_AUGMENT = {"tiny": 2, "quick": 2, "paper": 12}
 
 
 class FeatureRecomputer:
@@ -48,7 +50,9 @@ class FeatureRecomputer:
         from .data.generate import _features, _load_hand, _load_object
 
         hand = _load_hand(next(h for h in self.cfg["hands"] if h["name"] == hand_name))
-        obj = _load_object(next(o for o in self.cfg["objects"] if o["name"] == object_name), hand.span)
+        obj = _load_object(
+            next(o for o in self.cfg["objects"] if o["name"] == object_name), hand.span
+        )
         feats = dict(self.cfg["features"], temporal=False)
         return _features(hand, obj, np.asarray(T_object_hand), np.asarray(q), None, feats)
 
@@ -87,15 +91,21 @@ def reproduce(
     timings: dict = {}
     cfg = load_config(preset)
     name = str(cfg.get("name", preset))
+    t1_epochs = int(epochs or PRESET_TABLE1_EPOCHS.get(name, 150))
     epochs = int(epochs or PRESET_EPOCHS.get(name, 150))
     config = TrainConfig(epochs=epochs, seed=int(cfg["seed"]))
+    config1 = config.replace(epochs=t1_epochs)
 
     t0 = time.perf_counter()
-    sim = generate_dataset(cfg, out / "dataset", executor=executor, workers=workers, progress=progress)
+    sim = generate_dataset(
+        cfg, out / "dataset", executor=executor, workers=workers, progress=progress
+    )
     timings["generate_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    summary = evaluate_table(sim, out / "table2", config, k=k, classification=False, progress=progress)
+    summary = evaluate_table(
+        sim, out / "table2", config, k=k, classification=False, progress=progress
+    )
     timings["table2_s"] = time.perf_counter() - t0
     table2_md = (out / "table2" / "table2.md").read_text()
 
@@ -104,7 +114,9 @@ def reproduce(
         tcfg = target_config(cfg)
         if tcfg is not None:
             t0 = time.perf_counter()
-            target = generate_dataset(tcfg, out / "target", executor=executor, workers=workers, progress=progress)
+            target = generate_dataset(
+                tcfg, out / "target", executor=executor, workers=workers, progress=progress
+            )
             timings["generate_target_s"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             sim_barrett = sim.hand("barrett")
@@ -113,7 +125,10 @@ def reproduce(
                 if feat in sim_barrett:
                     n = len(sim_barrett)
                     pretrained[feat] = train_model(
-                        sim_barrett, np.arange(n), config.replace(feature=feat, task="regression"), progress=progress
+                        sim_barrett,
+                        np.arange(n),
+                        config1.replace(feature=feat, task="regression"),
+                        progress=progress,
                     )
             recompute = FeatureRecomputer(tcfg)
             rng = np.random.default_rng(int(cfg["seed"]) + 7)
@@ -123,8 +138,15 @@ def reproduce(
                 return augment_table(table, n_aug, recompute, rng, indices=idx)
 
             t1 = evaluate_table(
-                target, out / "table1", config, k=k, baselines=False, classification=True,
-                pretrained=pretrained, augment=augment, progress=progress,
+                target,
+                out / "table1",
+                config1,
+                k=k,
+                baselines=False,
+                classification=True,
+                pretrained=pretrained,
+                augment=augment,
+                progress=progress,
             )
             summary["table1"] = t1.get("table1", {})
             timings["table1_s"] = time.perf_counter() - t0
@@ -134,7 +156,8 @@ def reproduce(
     summary["timings"] = timings
     summary["preset"] = name
     summary["epochs"] = epochs
-    report = _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings)
+    summary["table1_epochs"] = t1_epochs
+    report = _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs)
     (out / "report.md").write_text(report)
     from .learn.evaluate import _jsonable
 
@@ -142,7 +165,7 @@ def reproduce(
     return summary
 
 
-def _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings) -> str:
+def _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs) -> str:
     from . import __version__
 
     attrs = dict(getattr(sim, "attrs", {}) or {})
@@ -160,7 +183,8 @@ def _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings) -> str:
     if table1_md:
         lines += [
             "",
-            "Table I analogue on a separate Barrett target set. Success label: expected "
+            f"Table I analogue on a separate Barrett target set ({t1_epochs} epochs). "
+            "Success label: expected "
             "epsilon above 0.002 (until the physics shake test provides labels); the "
             "eps > 0.002 baseline uses each grasp's own epsilon after closing.",
             "",
@@ -175,7 +199,9 @@ def add_parser(sub) -> None:
         help="generate -> train -> evaluate: the paper's Tables II and I in a report directory",
         description=__doc__.split("\n\n", 1)[0],
     )
-    p.add_argument("--preset", default="quick", help="quick (default), paper, tiny, or a config file")
+    p.add_argument(
+        "--preset", default="quick", help="quick (default), paper, tiny, or a config file"
+    )
     p.add_argument("--out", default="nearcontact-report", help="report directory")
     p.add_argument("--executor", default="serial", choices=["serial", "process", "ray"])
     p.add_argument("--workers", type=int, default=None)
@@ -189,8 +215,14 @@ def add_parser(sub) -> None:
 def _run(args) -> int:
     t0 = time.perf_counter()
     reproduce(
-        args.preset, args.out, executor=args.executor, workers=args.workers, epochs=args.epochs,
-        k=args.k, table1=not args.no_table1, progress=not args.no_progress,
+        args.preset,
+        args.out,
+        executor=args.executor,
+        workers=args.workers,
+        epochs=args.epochs,
+        k=args.k,
+        table1=not args.no_table1,
+        progress=not args.no_progress,
     )
     print((Path(args.out) / "table2" / "table2.md").read_text())
     print(f"report: {Path(args.out).resolve() / 'report.md'} ({time.perf_counter() - t0:.0f} s)")

@@ -45,7 +45,13 @@ import numpy as np
 
 from ..errors import InputShapeError
 from ._common import broadcast_pose_q, grid_shape
-from ._kernels import PARALLEL_RAYS, grid_point_stack, link_transforms, wedge_rays, wedge_rays_serial
+from ._kernels import (
+    PARALLEL_RAYS,
+    grid_point_stack,
+    link_transforms,
+    wedge_rays,
+    wedge_rays_serial,
+)
 
 GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 

@@ -16,12 +16,12 @@ import numpy as np
 import trimesh
 
 from ..conventions import DEFAULT_VOLUME_SIDE, DEFAULT_VOXEL_SIZE
+from .mesh import load_object, object_name
+from .shapes import shape_class
 
 #: default TSDF truncation of a prepared object (metres): near-contact distances of the
 #: palm and the far links reach several centimetres, which a smaller band would clamp
 DEFAULT_TRUNCATION = 0.05
-from .mesh import load_object, object_name
-from .shapes import shape_class
 
 
 @dataclass
