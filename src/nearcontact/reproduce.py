@@ -13,8 +13,10 @@ tests) it
    GQ Model 1 (learned mu_eps thresholded), GQ Model 2 (classifier on the target set),
    GQ Model 3 (with pose-noise augmentation, features recomputed) and GQ Model 4
    (pre-trained on the simulated set's regression task, conv layers frozen, dense
-   layers fine-tuned). Until the physics shake test labels the target set, its
-   success label is ``eps_mean > 0.002`` (stated in the report),
+   layers fine-tuned). The target set's success label is ``eps_mean > 0.002`` by
+   default; with ``physics=True`` (``--physics``) it is the MuJoCo shake test of each
+   grasp (the target set is generated with ``physics: {enabled: true}``, the paper's
+   15 s shake, and its ``success`` column is the label); the report says which,
 4. writes ``report.md`` (provenance, both tables, timings), the tables as Markdown +
    JSON and the plots, and prints the Table II analogue.
 """
@@ -57,8 +59,14 @@ class FeatureRecomputer:
         return _features(hand, obj, np.asarray(T_object_hand), np.asarray(q), None, feats)
 
 
-def target_config(cfg: dict, hand: str = "barrett") -> dict | None:
-    """The Table I target set: the preset restricted to ``hand``, grasps from another seed."""
+def target_config(cfg: dict, hand: str = "barrett", *, physics: bool = False) -> dict | None:
+    """The Table I target set: the preset restricted to ``hand``, grasps from another seed.
+
+    ``physics=True`` turns the shake-test label on (``physics.enabled = True``, keeping
+    the preset's physics settings if it has them, else the defaults of
+    :data:`nearcontact.data.config.PHYSICS_SCHEMA`); the result is re-validated.
+    ``None`` when the preset has no such hand.
+    """
     hands = [h for h in cfg["hands"] if h["name"] == hand]
     if not hands:
         return None
@@ -66,6 +74,11 @@ def target_config(cfg: dict, hand: str = "barrett") -> dict | None:
     out["hands"] = hands
     out["seed"] = int(cfg["seed"]) + 1_000_003
     out["name"] = f"{cfg.get('name', 'dataset')}-target-{hand}"
+    if physics:
+        from .data.config import validate_config
+
+        out["physics"] = dict(out.get("physics") or {}, enabled=True)
+        out = validate_config(out)
     return out
 
 
@@ -78,9 +91,14 @@ def reproduce(
     epochs: int | None = None,
     k: int = 3,
     table1: bool = True,
+    physics: bool = False,
     progress: bool = True,
 ) -> dict:
-    """Run the whole pipeline; return the summary dict (also written as JSON)."""
+    """Run the whole pipeline; return the summary dict (also written as JSON).
+
+    ``physics=True`` labels the Table I target set by the MuJoCo shake test instead of
+    ``eps_mean > 0.002`` (needs ``mujoco``).
+    """
     from .data.config import load_config
     from .data.generate import generate_dataset
     from .learn.evaluate import augment_table, evaluate_table
@@ -111,7 +129,7 @@ def reproduce(
 
     table1_md = ""
     if table1:
-        tcfg = target_config(cfg)
+        tcfg = target_config(cfg, physics=physics)
         if tcfg is not None:
             t0 = time.perf_counter()
             target = generate_dataset(
@@ -157,7 +175,11 @@ def reproduce(
     summary["preset"] = name
     summary["epochs"] = epochs
     summary["table1_epochs"] = t1_epochs
-    report = _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs)
+    if physics:  # the default summary keeps its keys
+        summary["table1_label"] = "shake_test"
+    report = _report(
+        name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs, physics=physics
+    )
     (out / "report.md").write_text(report)
     from .learn.evaluate import _jsonable
 
@@ -165,7 +187,17 @@ def reproduce(
     return summary
 
 
-def _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs) -> str:
+#: the Table I success-label sentence of the report, by label source
+LABEL_TEXT = {
+    False: "expected epsilon above 0.002 (until the physics shake test provides labels)",
+    True: "the MuJoCo shake test of each grasp (close, lift, shake; `success` column of "
+    "the target set, physics settings {settings})",
+}
+
+
+def _report(
+    name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs, *, physics=False
+) -> str:
     from . import __version__
 
     attrs = dict(getattr(sim, "attrs", {}) or {})
@@ -181,11 +213,17 @@ def _report(name, cfg, sim, epochs, k, table2_md, table1_md, timings, t1_epochs)
         table2_md,
     ]
     if table1_md:
+        if physics:
+            settings = target_config(cfg, physics=True)["physics"]
+            label = LABEL_TEXT[True].format(
+                settings=", ".join(f"{k_}={v}" for k_, v in settings.items() if k_ != "enabled")
+            )
+        else:
+            label = LABEL_TEXT[False]
         lines += [
             "",
             f"Table I analogue on a separate Barrett target set ({t1_epochs} epochs). "
-            "Success label: expected "
-            "epsilon above 0.002 (until the physics shake test provides labels); the "
+            f"Success label: {label}; the "
             "eps > 0.002 baseline uses each grasp's own epsilon after closing.",
             "",
             table1_md,
@@ -208,6 +246,11 @@ def add_parser(sub) -> None:
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--k", type=int, default=3, help="CV folds (default 3)")
     p.add_argument("--no-table1", action="store_true", help="skip the Table I analogue")
+    p.add_argument(
+        "--physics",
+        action="store_true",
+        help="label the Table I target set by the MuJoCo shake test (default: eps_mean > 0.002)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run)
 
@@ -222,6 +265,7 @@ def _run(args) -> int:
         epochs=args.epochs,
         k=args.k,
         table1=not args.no_table1,
+        physics=args.physics,
         progress=not args.no_progress,
     )
     print((Path(args.out) / "table2" / "table2.md").read_text())

@@ -87,6 +87,32 @@ NOISE_SCHEMA = {
     },
 }
 
+#: shake-axis names accepted by ``physics.shake_axis`` (see ``grasp.physics.shake_test``)
+SHAKE_AXES = ("approach", "x", "y", "z")
+
+#: ``physics`` block: the MuJoCo shake-test label (``grasp.physics.shake_test``); the
+#: friction is ``label.mu``. Checked in :func:`_check_semantics` (the block itself is
+#: ``any`` in :data:`SCHEMA` so that a disabled block normalises to ``{enabled: false}``
+#: whatever it holds, keeping the hash of existing configs).
+PHYSICS_SCHEMA = {
+    "type": "map",
+    "fields": {
+        "enabled": {"type": "bool", "default": False},
+        "duration": _num("float", 15.0, 0.0),
+        "lift": _num("float", 0.10, 0.0),
+        "amplitude": _num("float", 0.5, 0.0),
+        "frequency": _num("float", 0.5, 0.0),
+        "shake_axis": {"type": "str", "default": "approach", "choices": SHAKE_AXES},
+        "density": _num("float", 400.0, 0.0, excl_lo=True),
+        "timestep": _num("float", 0.002, 0.0, 0.01, excl_lo=True),
+        "grip_force": _num("float", 15.0, 0.0, excl_lo=True),
+        "hold_tolerance": _num("float", 0.02, 0.0, excl_lo=True),
+        "max_close_time": _num("float", 4.0, 0.0, excl_lo=True),
+        "noise_xyz": _num("float", 0.0, 0.0),
+        "noise_rpy": _num("float", 0.0, 0.0),
+    },
+}
+
 SCHEMA = {
     "type": "map",
     "required": ["hands", "objects"],
@@ -328,6 +354,10 @@ def _check_semantics(cfg: dict, base: Path | None, problems: list[str]) -> None:
     phys = cfg["physics"]
     if not isinstance(phys, dict) or not isinstance(phys.get("enabled", False), bool):
         problems.append("physics: expected a mapping with 'enabled: true|false'")
+    else:
+        checked = _check(phys, PHYSICS_SCHEMA, "physics", problems)
+        # disabled: no label, so the sub-keys cannot change the data (nor the hash)
+        cfg["physics"] = checked if checked["enabled"] else {"enabled": False}
 
 
 def validate_config(raw, *, base_dir=None) -> dict:

@@ -18,6 +18,13 @@ Per nominal grasp (see ``docs/datasets.md``):
    variance of ``eps`` over the family's ``M`` variations, shared by all of them;
    ``per_variation`` -- each variation is perturbed ``K`` more times (same noise model),
    closed, and ``eps_mean`` / ``eps_var`` are over those ``K`` (Dex-Net's robust epsilon).
+4. Optional physics label (``physics: {enabled: true}``): each variation's pre-grasp
+   ``(T_object_hand, q0)`` is run through the MuJoCo shake test
+   (:func:`~nearcontact.grasp.physics.shake_test`, friction ``label.mu``, the other
+   settings from the ``physics`` block) and stored as ``success`` (bool) and
+   ``shake_reason`` (str). It draws nothing from the grasp's random stream (its optional
+   pose noise is seeded per sample from ``physics/<hand>/<object>/<grasp>/<variation>``),
+   so every other column is the same as with physics disabled.
 
 Resume, refusal of foreign directories, locking and full-disk handling are in
 :func:`generate_dataset`.
@@ -318,6 +325,45 @@ def grasp_samples(cfg: dict, hand, obj, hcfg: dict, T0, q00, rng, batch: int):
         yield None
 
 
+#: ``physics`` config key -> ``shake_test`` keyword (``enabled`` is not passed)
+PHYSICS_KEYS = (
+    "duration",
+    "lift",
+    "amplitude",
+    "frequency",
+    "shake_axis",
+    "density",
+    "timestep",
+    "grip_force",
+    "hold_tolerance",
+    "max_close_time",
+    "noise_xyz",
+    "noise_rpy",
+)
+
+
+def shake_labels(cfg: dict, hand, obj, key: str, T, q0, variation) -> dict:
+    """Physics label columns of a batch: ``success`` (B,) bool, ``shake_reason`` (B,) str.
+
+    ``T`` : (B, 4, 4) pre-grasp poses (object frame), ``q0`` : (B, n_dof) pre-shapes,
+    ``variation`` : (B,) their indices; ``key`` = ``"<hand>/<object>/<grasp>"`` names the
+    per-sample seed of the shake test's optional pose noise.
+    """
+    from ..grasp.physics import shake_test
+
+    phys = cfg["physics"]
+    kw = {k: phys[k] for k in PHYSICS_KEYS}
+    ok, reasons = [], []
+    for i in range(len(T)):
+        seed = int(seeded_rng(cfg["seed"], f"physics/{key}/{int(variation[i])}").integers(2**31))
+        r = shake_test(
+            hand, obj.mesh, T[i], q0[i], mu=cfg["label"]["mu"], seed=seed, record_hz=0.0, **kw
+        )
+        ok.append(bool(r.success))
+        reasons.append(str(r.reason)[:REASON_WIDTH])
+    return {"success": np.array(ok, dtype=bool), "shake_reason": np.array(reasons, dtype=str)}
+
+
 def _nominal(cfg: dict, hand, obj, hcfg: dict, ocfg: dict):
     from ..grasp.sampling import nominal_grasps
 
@@ -364,6 +410,7 @@ def run_task(cfg: dict, out_dir: str, task: Task) -> dict:
         getattr(obj, "object_class", ocfg["name"]) if not ocfg.get("path") else ocfg["name"]
     )
     small: dict[str, list] = {}
+    physics = bool(cfg["physics"].get("enabled"))
     try:
         with ShardWriter(
             final, attrs, compression=sc["compression"], level=sc["compression_level"]
@@ -375,6 +422,18 @@ def run_task(cfg: dict, out_dir: str, task: Task) -> dict:
                     cfg, hand, obj, hcfg, T_nom[g], q_nom[g], rng, sc["batch"]
                 ):
                     if isinstance(item, dict):
+                        if physics:
+                            item.update(
+                                shake_labels(
+                                    cfg,
+                                    hand,
+                                    obj,
+                                    f"{hcfg['name']}/{ocfg['name']}/{g}",
+                                    item["T_object_hand"],
+                                    item["q0"],
+                                    item["variation"],
+                                )
+                            )
                         big = {k: v for k, v in item.items() if k in FEATURE_FIELDS}
                         w.append(big)
                         for k, v in item.items():
@@ -608,6 +667,10 @@ def generate_dataset(
     cfg = load_config(config, seed=seed)
     if executor not in EXECUTORS:
         raise DatasetError(f"unknown executor {executor!r} (known: {', '.join(EXECUTORS)})")
+    if cfg["physics"].get("enabled"):
+        from ..errors import require_extra
+
+        require_extra("mujoco", "mujoco")  # before any work
     chash = config_hash(cfg)
     root = Path(out_dir).expanduser().resolve()
     manifest = _check_target(root, chash)
@@ -677,4 +740,4 @@ def _progress(enabled: bool, total: int, initial: int):
     )
 
 
-__all__ = ["Task", "generate_dataset", "plan_tasks", "run_task", "seeded_rng"]
+__all__ = ["Task", "generate_dataset", "plan_tasks", "run_task", "seeded_rng", "shake_labels"]

@@ -38,7 +38,8 @@ T_object_hand       (N, 4, 4) float64           hand pose in the object frame (m
 q0                  (N, n_dof) float64          pre-shape (noisy) joint values
 q                   (N, n_dof) float64          near-contact joint values (features computed here)
 q_final             (N, n_dof) float64          joint values after closing
-success             (N,) bool                   optional physics label (reserved)
+success             (N,) bool                   optional physics label: the shake test held the object
+shake_reason        (N,) str                    optional, the shake test's outcome ("held", "dropped", ...)
 ==================  ==========================  ==================================================
 
 Strings are stored as fixed-length UTF-8 bytes (compressible) and returned as numpy
@@ -79,11 +80,12 @@ FIELDS: dict[str, tuple[str, str, bool]] = {
     "q": ("float64", "(n_dof,)", False),
     "q_final": ("float64", "(n_dof,)", False),
     "success": ("bool", "()", True),
+    "shake_reason": ("str", "()", True),
 }
 #: the feature fields (large, written batch by batch)
 FEATURE_FIELDS = ("sdf", "wedge", "sdf_orientation", "wedge_orientation", "temporal_sdf")
 #: fields stored as strings
-STRING_FIELDS = ("eps_reason", "object", "object_class", "hand")
+STRING_FIELDS = ("eps_reason", "object", "object_class", "hand", "shake_reason")
 
 #: minimum byte width of string columns (later batches must fit the first's width)
 STRING_WIDTH = 128
