@@ -33,6 +33,8 @@ import numpy as np
 PRESET_EPOCHS = {"tiny": 3, "quick": 15, "paper": 150}
 #: epochs of the Table I models (the quick preset halves them to stay within ~10 minutes)
 PRESET_TABLE1_EPOCHS = {"tiny": 2, "quick": 7, "paper": 150}
+#: nominal grasps per object of the Table I target set (default: the preset's own)
+PRESET_TARGET_GRASPS = {"quick": 2}
 #: augmentation copies per target grasp for GQ Model 3 (paper: 572 -> 7,056, about 12)
 PRESET_AUGMENT = {"tiny": 2, "quick": 2, "paper": 12}
 
@@ -74,6 +76,8 @@ def target_config(cfg: dict, hand: str = "barrett", *, physics: bool = False) ->
     out["hands"] = hands
     out["seed"] = int(cfg["seed"]) + 1_000_003
     out["name"] = f"{cfg.get('name', 'dataset')}-target-{hand}"
+    if cfg.get("name") in PRESET_TARGET_GRASPS:
+        out["grasps"]["per_object"] = PRESET_TARGET_GRASPS[cfg["name"]]
     if physics:
         from .data.config import validate_config
 
