@@ -20,15 +20,32 @@ def paddle_hand(res: int = 8, width: float = 0.04) -> HandModel:
     palm.apply_translation([0, 0, -0.02])
     pad = trimesh.creation.box(extents=(width, width, 2 * PAD_HALF_THICKNESS))
     joint = Joint(
-        name="slide", type="prismatic", parent="palm", child="pad", origin=np.eye(4),
-        axis=np.array([0.0, 0.0, 1.0]), lower=0.0, upper=0.05, dof=0,
+        name="slide",
+        type="prismatic",
+        parent="palm",
+        child="pad",
+        origin=np.eye(4),
+        axis=np.array([0.0, 0.0, 1.0]),
+        lower=0.0,
+        upper=0.05,
+        dof=0,
     )
-    grids = [{
-        "name": "pad", "link": "pad", "center": [0.0, 0.0, PAD_HALF_THICKNESS],
-        "x_axis": [width * 0.9, 0.0, 0.0], "y_axis": [0.0, width * 0.9, 0.0],
-        "resolution": [res, res],
-    }]
+    grids = [
+        {
+            "name": "pad",
+            "link": "pad",
+            "center": [0.0, 0.0, PAD_HALF_THICKNESS],
+            "x_axis": [width * 0.9, 0.0, 0.0],
+            "y_axis": [0.0, width * 0.9, 0.0],
+            "resolution": [res, res],
+        }
+    ]
     return HandModel(
-        "paddle", [Link("palm", palm, None), Link("pad", pad, "slide")], [joint], ["slide"],
-        [[0.0, 0.05]], grids=grids, source="test",
+        "paddle",
+        [Link("palm", palm, None), Link("pad", pad, "slide")],
+        [joint],
+        ["slide"],
+        [[0.0, 0.05]],
+        grids=grids,
+        source="test",
     )

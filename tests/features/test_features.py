@@ -77,7 +77,9 @@ def test_batched_equals_loop(slab, hand):
     Ts = np.stack([facing_down(SLAB_TOP + h) for h in rng.uniform(0.005, 0.04, 7)])
     q = rng.uniform(0.0, 0.004, (7, 1))
     batched = nc.signed_distance_feature(hand, slab.sdf, Ts, q)
-    loop = np.concatenate([nc.signed_distance_feature(hand, slab.sdf, Ts[i], q[i]) for i in range(7)])
+    loop = np.concatenate(
+        [nc.signed_distance_feature(hand, slab.sdf, Ts[i], q[i]) for i in range(7)]
+    )
     np.testing.assert_array_equal(batched, loop)
     wb = wedge_feature(hand, slab.caster, Ts, q, n_rays=6)
     wl = np.concatenate([wedge_feature(hand, slab.caster, Ts[i], q[i], n_rays=6) for i in range(7)])
@@ -87,13 +89,17 @@ def test_batched_equals_loop(slab, hand):
 def test_wedge_rays_plane_d_over_cos(slab, hand):
     d = 0.02
     R = 30
-    w, det = wedge_feature(hand, slab.caster, facing_down(SLAB_TOP + d), [0.0], n_rays=R, return_details=True)
+    w, det = wedge_feature(
+        hand, slab.caster, facing_down(SLAB_TOP + d), [0.0], n_rays=R, return_details=True
+    )
     assert w.shape == (1, 1, 8 * R, 8)
     alpha = float(det.half_angles[0, 0, 0, 0])
     np.testing.assert_allclose(alpha, np.arctan(hand.grids[0].width / hand.span))
     cos_theta = cone_directions(R, alpha)[:, 2]  # angle from the normal per ray
     per_ray = w[0, 0].reshape(8, R, 8)  # row i*R + r
-    np.testing.assert_allclose(per_ray, (d / cos_theta)[None, :, None] * np.ones_like(per_ray), rtol=1e-5)
+    np.testing.assert_allclose(
+        per_ray, (d / cos_theta)[None, :, None] * np.ones_like(per_ray), rtol=1e-5
+    )
     np.testing.assert_allclose(det.nearest[0, 0], d / cos_theta.max(), rtol=1e-5)
     np.testing.assert_allclose(det.orientation, -1.0, atol=1e-5)  # facing the slab head on
 
@@ -126,7 +132,9 @@ def test_variable_angle_wedge_cuts_misses():
     hand = paddle_hand(res=6, width=0.06)
     T = make_transform(rpy_to_matrix([np.pi, 0, 0]), [0.0, 0.0, 0.02 + 0.03 + PAD_HALF_THICKNESS])
     fixed = wedge_feature(hand, cube.caster, T, [0.0], half_angle=0.5)
-    var, det = wedge_feature(hand, cube.caster, T, [0.0], half_angle=0.5, variable_angle=True, return_details=True)
+    var, det = wedge_feature(
+        hand, cube.caster, T, [0.0], half_angle=0.5, variable_angle=True, return_details=True
+    )
     assert (var == -1).sum() < (fixed == -1).sum()
     assert det.half_angles.min() < 0.5
 
@@ -152,7 +160,9 @@ def test_temporal_stream_matches_frames(slab, hand):
     f = temporal_features(hand, slab, T, traj)
     assert f.shape == (1, 5, 1, 8, 8)
     np.testing.assert_allclose(f[0, :, 0, 0, 0], 0.03 - traj[:, 0], atol=2e-6)
-    fw = temporal_features(hand, slab, np.stack([T, T]), np.stack([traj, traj]), feature="wedge_nearest", n_rays=4)
+    fw = temporal_features(
+        hand, slab, np.stack([T, T]), np.stack([traj, traj]), feature="wedge_nearest", n_rays=4
+    )
     assert fw.shape == (2, 5, 1, 8, 8)
 
 
@@ -180,14 +190,21 @@ def test_bad_inputs(slab, hand):
     with pytest.raises(InputShapeError):
         nc.signed_distance_feature(hand, slab.sdf, bad, [0.0])
     with pytest.raises(InputShapeError):
-        nc.signed_distance_feature(hand, slab.sdf, np.stack([bad, bad, bad]) * 0 + np.eye(4), np.zeros((2, 1)))
+        nc.signed_distance_feature(
+            hand, slab.sdf, np.stack([bad, bad, bad]) * 0 + np.eye(4), np.zeros((2, 1))
+        )
 
 
 def test_fused_kernel_equals_query_on_points(slab):
     # the fused transform+lookup path must equal sdf.query on the transformed points
     hand = paddle_hand(res=7)
     rng = np.random.default_rng(9)
-    T = np.stack([make_transform(rpy_to_matrix(rng.uniform(-3, 3, 3)), rng.uniform(-0.3, 0.3, 3)) for _ in range(11)])
+    T = np.stack(
+        [
+            make_transform(rpy_to_matrix(rng.uniform(-3, 3, 3)), rng.uniform(-0.3, 0.3, 3))
+            for _ in range(11)
+        ]
+    )
     q = rng.uniform(0, 0.05, (11, 1))
     fused = nc.signed_distance_feature(hand, slab.sdf, T, q)
     pts, _ = hand.grid_points(T, q)

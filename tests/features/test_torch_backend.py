@@ -21,7 +21,12 @@ from tests.features._hands import paddle_hand  # noqa: E402
 def _poses(n, seed=0, spread=0.08):
     rng = np.random.default_rng(seed)
     return np.stack(
-        [make_transform(rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-spread, spread, 3)) for _ in range(n)]
+        [
+            make_transform(
+                rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-spread, spread, 3)
+            )
+            for _ in range(n)
+        ]
     )
 
 
@@ -56,7 +61,9 @@ def test_feature_equals_numpy_builtin(cone, name):
     T = _poses(5, seed=5, spread=0.1)
     ref = nc.signed_distance_feature(hand, cone.sdf, T, q)
     kin = TorchHandKinematics(hand)
-    np.testing.assert_allclose(kin.forward_kinematics(q).numpy(), hand.forward_kinematics(q), atol=1e-12)
+    np.testing.assert_allclose(
+        kin.forward_kinematics(q).numpy(), hand.forward_kinematics(q), atol=1e-12
+    )
     got = signed_distance_feature_torch(kin, TorchSDF(cone.sdf), T, q).numpy()
     np.testing.assert_allclose(got, ref, atol=1e-5)
 
@@ -67,5 +74,7 @@ def test_cuda_matches_cpu(cone):  # pragma: no cover - needs a GPU
     T = _poses(64)
     q = np.zeros((64, hand.n_dof))
     cpu = nc.signed_distance_feature(hand, cone.sdf, T, q)
-    gpu = signed_distance_feature_torch(TorchHandKinematics(hand, "cuda"), TorchSDF(cone.sdf, "cuda"), T, q)
+    gpu = signed_distance_feature_torch(
+        TorchHandKinematics(hand, "cuda"), TorchSDF(cone.sdf, "cuda"), T, q
+    )
     np.testing.assert_allclose(gpu.cpu().numpy(), cpu, atol=1e-5)

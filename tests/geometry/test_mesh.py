@@ -32,7 +32,9 @@ def test_file_formats_round_trip(tmp_path, ext):
     assert m.is_watertight
     np.testing.assert_allclose(m.volume, src.volume, rtol=1e-6)
     np.testing.assert_allclose(m.center_mass, 0.0, atol=1e-9)
-    np.testing.assert_allclose(m.metadata["nearcontact"]["original_center_of_mass"], [0.01, -0.02, 0.03], atol=1e-6)
+    np.testing.assert_allclose(
+        m.metadata["nearcontact"]["original_center_of_mass"], [0.01, -0.02, 0.03], atol=1e-6
+    )
 
 
 def test_empty_file(tmp_path):

@@ -179,3 +179,23 @@ def test_backend_selection():
     assert RayCaster(make_shape("cube-s")).backend == BACKENDS[0]
     with pytest.raises(RayCastError, match="unknown"):
         RayCaster(make_shape("cube-s"), backend="optix")
+
+
+@pytest.mark.parametrize("backend", RayCaster.available_backends())
+def test_cast_prepared_equals_cast(backend):
+    import nearcontact as nc
+
+    mesh = nc.load_object("cone-m")
+    caster = RayCaster(mesh, backend=backend)
+    rng = np.random.default_rng(5)
+    o = rng.uniform(-0.08, 0.08, (500, 3))
+    d = rng.normal(size=(500, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    rays = np.ascontiguousarray(np.concatenate([o, d], axis=1), dtype=np.float32)
+    ref = caster.cast(rays[:, :3], rays[:, 3:], 0.05)
+    t, face = caster.cast_prepared(rays, 0.05)
+    np.testing.assert_array_equal(face, ref.face)
+    np.testing.assert_allclose(t, ref.distance, rtol=1e-6)
+    t2, none = caster.cast_prepared(rays, 0.05, want_face=False)
+    assert none is None
+    np.testing.assert_array_equal(t2, t)

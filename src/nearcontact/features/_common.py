@@ -24,9 +24,7 @@ def broadcast_pose_q(hand, T_object_hand, q):
         raise InputShapeError(f"q must have shape (n_dof,) or (B, n_dof), got {q.shape}")
     B = max(len(T), len(q))
     if len(T) not in (1, B) or len(q) not in (1, B):
-        raise InputShapeError(
-            f"T_object_hand batch {len(T)} and q batch {len(q)} do not broadcast"
-        )
+        raise InputShapeError(f"T_object_hand batch {len(T)} and q batch {len(q)} do not broadcast")
     if len(T) == 1 and B > 1:
         T = np.broadcast_to(T, (B, 4, 4))
     if len(q) == 1 and B > 1:
@@ -45,5 +43,5 @@ def grid_shape(hand) -> tuple[int, int, int]:
             f"hand {hand.name!r} grids have different resolutions {sorted(shapes)}; the feature "
             "image needs one resolution"
         )
-    (H, W), = shapes
+    ((H, W),) = shapes
     return len(grids), H, W

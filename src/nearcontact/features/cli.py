@@ -20,11 +20,16 @@ def add_parser(sub) -> None:
     p.add_argument("--grids", default=None, help="grid spec file (default: the hand's own)")
     p.add_argument("--object", default="cube-m", help="shape name or mesh file")
     p.add_argument(
-        "--pose", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        "--pose",
+        type=float,
+        nargs=6,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
         help="hand pose in the object frame: metres and radians (rpy, fixed axes)",
     )
     p.add_argument("--q", type=float, nargs="+", help="DOF values (default: open configuration)")
-    p.add_argument("--no-close", action="store_true", help="use q as given, do not close to near contact")
+    p.add_argument(
+        "--no-close", action="store_true", help="use q as given, do not close to near contact"
+    )
     p.add_argument("--n-rays", type=int, default=30, help="rays per wedge (default 30)")
     p.add_argument("--variable-angle", action="store_true", help="variable-angle wedge (paper VI)")
     p.add_argument("--out", default="features.npz", help="output .npz")
@@ -73,24 +78,48 @@ def run(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         out,
-        sdf=sdf[0], sdf_orientation=sdf_orient[0], wedge=wedge[0], wedge_nearest=details.nearest[0],
-        wedge_orientation=details.orientation[0], grid_locations=loc.as_array()[0], T_object_hand=T, q=q,
-        grid_names=np.array([g.name for g in hand.grids]), hand=hand.name, object=obj.name,
+        sdf=sdf[0],
+        sdf_orientation=sdf_orient[0],
+        wedge=wedge[0],
+        wedge_nearest=details.nearest[0],
+        wedge_orientation=details.orientation[0],
+        grid_locations=loc.as_array()[0],
+        T_object_hand=T,
+        q=q,
+        grid_names=np.array([g.name for g in hand.grids]),
+        hand=hand.name,
+        object=obj.name,
         sdf_tiled=tile_features(sdf[0]),
     )
     summary = {
-        "hand": hand.name, "object": obj.name, "grids": len(hand.grids),
-        "sdf_shape": list(sdf.shape[1:]), "wedge_shape": list(wedge.shape[1:]),
-        "sdf_min_m": float(sdf.min()), "wedge_miss_fraction": float((wedge == -1).mean()),
-        "q": [float(x) for x in q], "closed_to_near_contact": closed is not None, "out": str(out),
+        "hand": hand.name,
+        "object": obj.name,
+        "grids": len(hand.grids),
+        "sdf_shape": list(sdf.shape[1:]),
+        "wedge_shape": list(wedge.shape[1:]),
+        "sdf_min_m": float(sdf.min()),
+        "wedge_miss_fraction": float((wedge == -1).mean()),
+        "q": [float(x) for x in q],
+        "closed_to_near_contact": closed is not None,
+        "out": str(out),
     }
     if args.png:
         names = [g.name for g in hand.grids]
-        save_feature_png(sdf[0], args.png, grid_names=names, miss_value=None,
-                         title=f"signed distance feature: {hand.name} on {obj.name}")
+        save_feature_png(
+            sdf[0],
+            args.png,
+            grid_names=names,
+            miss_value=None,
+            title=f"signed distance feature: {hand.name} on {obj.name}",
+        )
         wpng = Path(args.png).with_name(Path(args.png).stem + "-wedge-nearest.png")
-        save_feature_png(details.nearest[0], wpng, grid_names=names, miss_value=-1.0,
-                         title=f"wedge feature (nearest hit): {hand.name} on {obj.name}")
+        save_feature_png(
+            details.nearest[0],
+            wpng,
+            grid_names=names,
+            miss_value=-1.0,
+            title=f"wedge feature (nearest hit): {hand.name} on {obj.name}",
+        )
         summary["png"] = [str(args.png), str(wpng)]
     print(json.dumps(summary, indent=2))
     return 0

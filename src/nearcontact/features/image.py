@@ -23,7 +23,9 @@ import numpy as np
 from ..errors import InputShapeError
 
 
-def tile_features(features, cols: int | None = None, pad: int = 1, fill: float = np.nan) -> np.ndarray:
+def tile_features(
+    features, cols: int | None = None, pad: int = 1, fill: float = np.nan
+) -> np.ndarray:
     """Tile ``(G, H, W)`` or ``(B, G, H, W)`` maps into ``(rows*H+..., cols*W+...)`` images."""
     f = np.asarray(features)
     single = f.ndim == 3
@@ -34,7 +36,9 @@ def tile_features(features, cols: int | None = None, pad: int = 1, fill: float =
     B, G, H, W = f.shape
     cols = cols or math.ceil(math.sqrt(G))
     rows = math.ceil(G / cols)
-    out = np.full((B, rows * H + (rows - 1) * pad, cols * W + (cols - 1) * pad), fill, dtype=np.float32)
+    out = np.full(
+        (B, rows * H + (rows - 1) * pad, cols * W + (cols - 1) * pad), fill, dtype=np.float32
+    )
     for g in range(G):
         r, c = divmod(g, cols)
         out[:, r * (H + pad) : r * (H + pad) + H, c * (W + pad) : c * (W + pad) + W] = f[:, g]
@@ -92,7 +96,9 @@ def save_feature_png(
 
     from ..viz.figures import distance_colormap
 
-    fig.colorbar(ScalarMappable(Normalize(0, vmax), distance_colormap()), ax=ax, label="distance (m)")
+    fig.colorbar(
+        ScalarMappable(Normalize(0, vmax), distance_colormap()), ax=ax, label="distance (m)"
+    )
     if title:
         fig.suptitle(title, fontsize=10)
     Path(path).parent.mkdir(parents=True, exist_ok=True)

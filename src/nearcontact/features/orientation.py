@@ -32,9 +32,13 @@ def sdf_orientation(hand, sdf, T_object_hand, q=None) -> np.ndarray:
     return signed_distance_feature(hand, sdf, T_object_hand, q, return_orientation=True)[1]
 
 
-def wedge_orientation(hand, caster, T_object_hand, q=None, n_rays: int = 30, **kwargs) -> np.ndarray:
+def wedge_orientation(
+    hand, caster, T_object_hand, q=None, n_rays: int = 30, **kwargs
+) -> np.ndarray:
     """Orientation channel of the wedge feature at each wedge's nearest hit, ``(B, G, H, W)``."""
-    return wedge_feature(hand, caster, T_object_hand, q, n_rays, return_details=True, **kwargs)[1].orientation
+    return wedge_feature(hand, caster, T_object_hand, q, n_rays, return_details=True, **kwargs)[
+        1
+    ].orientation
 
 
 @dataclass
@@ -48,7 +52,9 @@ class GridLocations:
 
     def as_array(self) -> np.ndarray:
         """``(B, G, 12)``: hand-frame centre, normal, object-frame centre, normal."""
-        return np.concatenate([self.center_hand, self.normal_hand, self.center_object, self.normal_object], axis=-1)
+        return np.concatenate(
+            [self.center_hand, self.normal_hand, self.center_object, self.normal_object], axis=-1
+        )
 
 
 def grid_locations(hand, T_object_hand, q=None) -> GridLocations:
@@ -62,6 +68,8 @@ def grid_locations(hand, T_object_hand, q=None) -> GridLocations:
     m = (n_obj * w).sum(axis=(2, 3))
     n_mean = m / np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
     T_hand_object = invert_transform(T)
-    c_hand = np.einsum("bij,bgj->bgi", T_hand_object[:, :3, :3], c_obj) + T_hand_object[:, None, :3, 3]
+    c_hand = (
+        np.einsum("bij,bgj->bgi", T_hand_object[:, :3, :3], c_obj) + T_hand_object[:, None, :3, 3]
+    )
     n_hand = np.einsum("bij,bgj->bgi", T_hand_object[:, :3, :3], n_mean)
     return GridLocations(c_hand, n_hand, c_obj, n_mean)

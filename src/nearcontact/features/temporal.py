@@ -16,7 +16,9 @@ from .signed_distance import signed_distance_feature
 from .wedge import wedge_feature
 
 
-def temporal_features(hand, obj, T_object_hand, trajectory, *, feature: str = "sdf", n_rays: int = 30, **kwargs):
+def temporal_features(
+    hand, obj, T_object_hand, trajectory, *, feature: str = "sdf", n_rays: int = 30, **kwargs
+):
     """Features along trajectories: ``(B, T, G, H, W)`` (sdf) or ``(B, T, G, H*R, W)`` (wedge).
 
     Parameters
@@ -33,17 +35,23 @@ def temporal_features(hand, obj, T_object_hand, trajectory, *, feature: str = "s
     if traj.ndim == 2:
         traj = traj[None]
     if traj.ndim != 3 or traj.shape[2] != hand.n_dof:
-        raise InputShapeError(f"trajectory must be (T, n_dof) or (B, T, n_dof) with n_dof={hand.n_dof}, got {traj.shape}")
+        raise InputShapeError(
+            f"trajectory must be (T, n_dof) or (B, T, n_dof) with n_dof={hand.n_dof}, got {traj.shape}"
+        )
     B, T_len = traj.shape[:2]
     Tm = np.asarray(T_object_hand, dtype=np.float64)
     if Tm.ndim == 4:
         if Tm.shape[:2] != (B, T_len):
-            raise InputShapeError(f"per-frame poses must be (B, T, 4, 4) = ({B}, {T_len}, 4, 4), got {Tm.shape}")
+            raise InputShapeError(
+                f"per-frame poses must be (B, T, 4, 4) = ({B}, {T_len}, 4, 4), got {Tm.shape}"
+            )
         poses = as_transforms(Tm.reshape(-1, 4, 4))
     else:
         poses = as_transforms(Tm)
         if len(poses) not in (1, B):
-            raise InputShapeError(f"T_object_hand batch {len(poses)} does not match trajectories {B}")
+            raise InputShapeError(
+                f"T_object_hand batch {len(poses)} does not match trajectories {B}"
+            )
         poses = np.repeat(np.broadcast_to(poses, (B, 4, 4)), T_len, axis=0)
     q = traj.reshape(B * T_len, -1)
     if feature == "sdf":

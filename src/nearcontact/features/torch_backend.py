@@ -33,7 +33,9 @@ class TorchSDF:
         torch = _torch()
         self.device = torch.device(device)
         self.dtype = dtype or torch.float32
-        self.volume = torch.as_tensor(np.ascontiguousarray(sdf.values), dtype=self.dtype, device=self.device)[None, None]
+        self.volume = torch.as_tensor(
+            np.ascontiguousarray(sdf.values), dtype=self.dtype, device=self.device
+        )[None, None]
         self.origin = torch.as_tensor(sdf.origin, dtype=self.dtype, device=self.device)
         shape = torch.as_tensor(sdf.shape, dtype=self.dtype, device=self.device)
         self.scale = 2.0 / ((shape - 1.0) * float(sdf.voxel_size))
@@ -76,10 +78,14 @@ class TorchHandKinematics:
         self.parent = [index[joints[k].parent] for k in range(len(joints))]
         self.child = [index[joints[k].child] for k in range(len(joints))]
         self.types = [joints[k].type for k in range(len(joints))]
-        t = lambda a: torch.as_tensor(np.array(a, dtype=np.float64), dtype=self.dtype, device=self.device)  # noqa: E731
+        t = lambda a: torch.as_tensor(
+            np.array(a, dtype=np.float64), dtype=self.dtype, device=self.device
+        )  # noqa: E731
         self.origins = t(np.stack([j.origin for j in joints])) if joints else None
         self.axes = (
-            t(np.stack([np.asarray(j.axis, float) / np.linalg.norm(j.axis) for j in joints])) if joints else None
+            t(np.stack([np.asarray(j.axis, float) / np.linalg.norm(j.axis) for j in joints]))
+            if joints
+            else None
         )
         self.jdof = torch.as_tensor([j.dof for j in joints], dtype=torch.long, device=self.device)
         self.mult = t([j.multiplier for j in joints])
@@ -91,13 +97,17 @@ class TorchHandKinematics:
         self.root = index[hand.root_link]
         self.T_hand_root = t(hand.T_hand_root)
         grids = hand.grids
-        self.grid_links = torch.as_tensor([g.link_index for g in grids], dtype=torch.long, device=self.device)
+        self.grid_links = torch.as_tensor(
+            [g.link_index for g in grids], dtype=torch.long, device=self.device
+        )
         self.grid_points = t(np.stack([g.points for g in grids])) if grids else None  # (G, H, W, 3)
         self.grid_normals = t(np.stack([g.normals for g in grids])) if grids else None
 
     def joint_positions(self, q):
         torch = _torch()
-        q = torch.clamp(torch.as_tensor(q, dtype=self.dtype, device=self.device), self.dof_lo, self.dof_hi)
+        q = torch.clamp(
+            torch.as_tensor(q, dtype=self.dtype, device=self.device), self.dof_lo, self.dof_hi
+        )
         if q.ndim == 1:
             q = q[None]
         driven = self.jdof >= 0
@@ -119,7 +129,14 @@ class TorchHandKinematics:
             if self.types[k] == "revolute":
                 a = self.axes[k]
                 K = torch.zeros(3, 3, dtype=self.dtype, device=self.device)
-                K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -a[2], a[1], a[2], -a[0], -a[1], a[0]
+                K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = (
+                    -a[2],
+                    a[1],
+                    a[2],
+                    -a[0],
+                    -a[1],
+                    a[0],
+                )
                 th = jv[:, k][:, None, None]
                 R = eye[:3, :3] + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K)
                 M = eye.repeat(B, 1, 1)

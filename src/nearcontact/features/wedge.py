@@ -87,7 +87,11 @@ def _tangent_frames(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(t, axis=-1, keepdims=True)
     # fallback where the column direction is degenerate: any perpendicular
     alt = np.cross(n, np.where(np.abs(n[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
-    t = np.where(norm > 1e-12, t / np.maximum(norm, 1e-300), alt / np.linalg.norm(alt, axis=-1, keepdims=True))
+    t = np.where(
+        norm > 1e-12,
+        t / np.maximum(norm, 1e-300),
+        alt / np.linalg.norm(alt, axis=-1, keepdims=True),
+    )
     b = np.cross(n, t)
     return np.stack([t, b, n], axis=-1)
 
@@ -142,7 +146,7 @@ def _grid_frames(hand, T, q):
     return points, normals, R
 
 
-def _cast_grids(caster, hand, T, q, geo, max_distance):
+def _cast_grids(caster, hand, T, q, geo, max_distance, want_face=True):
     """Distances ``(B, G, H, R, W)`` float32 (inf on miss) and hit faces (-1 on miss)."""
     G, H, W = grid_shape(hand)
     R = geo.directions.shape[2]
@@ -150,9 +154,9 @@ def _cast_grids(caster, hand, T, q, geo, max_distance):
     P = grid_point_stack(hand).reshape(G, H, W, 3)
     rays = np.empty((len(T) * G * H * R * W, 6), dtype=np.float32)
     (wedge_rays if len(rays) >= PARALLEL_RAYS else wedge_rays_serial)(To, P, geo.directions, rays)
-    t, face = caster.cast_prepared(rays, float(max_distance))
+    t, face = caster.cast_prepared(rays, float(max_distance), want_face=want_face)
     shape = (len(T), G, H, R, W)
-    return t.reshape(shape), face.reshape(shape)
+    return t.reshape(shape), (face.reshape(shape) if face is not None else None)
 
 
 def wedge_feature(
@@ -199,29 +203,41 @@ def wedge_feature(
     if max_distance is None:
         max_distance = float(hand.span)
     geo = wedge_geometry(hand, n_rays, half_angle)
-    dist, face = _cast_grids(caster, hand, T, q, geo, max_distance)
     B, R = len(T), n_rays
     if not (return_details or variable_angle):
-        return np.where(np.isfinite(dist), dist, np.float32(miss_value)).reshape(B, G, H * R, W)
+        dist, _ = _cast_grids(caster, hand, T, q, geo, max_distance, want_face=False)
+        dist[np.isinf(dist)] = miss_value  # in place: the array is ours
+        return dist.reshape(B, G, H * R, W)
+    dist, face = _cast_grids(caster, hand, T, q, geo, max_distance)
     frames = _grid_frames(hand, T, q)
     normal = caster.face_normals(face)
     angles = np.broadcast_to(geo.half_angles[None, :, None, None], (B, G, H, W)).astype(np.float32)
     if variable_angle:
-        dist, normal, angles = _narrow(caster, hand, frames, dist.copy(), normal.copy(), angles, max_distance, n_shrink)
+        dist, normal, angles = _narrow(
+            caster, hand, frames, dist.copy(), normal.copy(), angles, max_distance, n_shrink
+        )
     hit = np.isfinite(dist)
     out = np.where(hit, dist, np.float32(miss_value)).astype(np.float32).reshape(B, G, H * R, W)
     if not return_details:
         return out
-    nearest = np.where(hit.any(axis=3), np.where(hit, dist, np.inf).min(axis=3), miss_value).astype(np.float32)
+    nearest = np.where(hit.any(axis=3), np.where(hit, dist, np.inf).min(axis=3), miss_value).astype(
+        np.float32
+    )
     # orientation: grid normal . hit normal of the nearest hit (0 where all rays miss)
     grid_normals = frames[1]
     arg = np.argmin(np.where(hit, dist, np.inf), axis=3)  # (B, G, H, W)
     n_hit = np.take_along_axis(normal, arg[:, :, :, None, :, None], axis=3)[:, :, :, 0]
-    orient = np.where(hit.any(axis=3), np.einsum("...k,...k->...", grid_normals, n_hit), 0.0).astype(np.float32)
-    ray_orient = np.where(
-        hit, np.einsum("bghwk,bghrwk->bghrw", grid_normals, normal), 0.0
-    ).astype(np.float32).reshape(B, G, H * R, W)
-    return out, WedgeDetails(nearest=nearest, orientation=orient, ray_orientation=ray_orient, half_angles=angles)
+    orient = np.where(
+        hit.any(axis=3), np.einsum("...k,...k->...", grid_normals, n_hit), 0.0
+    ).astype(np.float32)
+    ray_orient = (
+        np.where(hit, np.einsum("bghwk,bghrwk->bghrw", grid_normals, normal), 0.0)
+        .astype(np.float32)
+        .reshape(B, G, H * R, W)
+    )
+    return out, WedgeDetails(
+        nearest=nearest, orientation=orient, ray_orientation=ray_orient, half_angles=angles
+    )
 
 
 @dataclass
@@ -245,7 +261,10 @@ def _narrow(caster, hand, frames, dist, normal, angles, max_distance, n_shrink):
     points, grid_normals, rot = frames
     R = dist.shape[3]
     local_frames = np.stack(
-        [_tangent_frames(np.asarray(g.points, float), np.asarray(g.normals, float)) for g in hand.grids]
+        [
+            _tangent_frames(np.asarray(g.points, float), np.asarray(g.normals, float))
+            for g in hand.grids
+        ]
     )  # (G, H, W, 3, 3), link frame
     centre = caster.cast(points.reshape(-1, 3), grid_normals.reshape(-1, 3), max_distance)
     centre_hit = np.asarray(centre.hit).reshape(points.shape[:4])

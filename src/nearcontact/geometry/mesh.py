@@ -101,7 +101,9 @@ def _read_file(path: Path) -> trimesh.Trimesh:
             warnings.simplefilter("ignore")
             loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types on garbage input
-        raise InvalidMeshError(f"{path.name}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+        raise InvalidMeshError(
+            f"{path.name}: cannot be read as a mesh ({type(exc).__name__}: {exc})"
+        ) from exc
     if not isinstance(loaded, trimesh.Trimesh):
         raise InvalidMeshError(f"{path.name}: holds no triangle mesh (got {type(loaded).__name__})")
     return loaded
@@ -203,7 +205,9 @@ def validate_and_repair(
         raise InvalidMeshError(f"{name}: empty mesh (no faces)")
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
-        raise InvalidMeshError(f"{name}: {int(bad.sum())} vertices have NaN or infinite coordinates")
+        raise InvalidMeshError(
+            f"{name}: {int(bad.sum())} vertices have NaN or infinite coordinates"
+        )
     if f.min() < 0 or f.max() >= len(v):
         raise InvalidMeshError(f"{name}: faces reference vertices that do not exist")
     m = trimesh.Trimesh(v.copy(), f.copy(), process=False)
@@ -212,7 +216,11 @@ def validate_and_repair(
     extent = float(m.extents.max())
     applied = 1.0
     if scale == "auto":
-        s = _suggest_scale(extent) if not (MIN_PLAUSIBLE_EXTENT <= extent <= MAX_PLAUSIBLE_EXTENT) else None
+        s = (
+            _suggest_scale(extent)
+            if not (MIN_PLAUSIBLE_EXTENT <= extent <= MAX_PLAUSIBLE_EXTENT)
+            else None
+        )
         scale = s if s is not None else 1.0
     if scale is not None:
         scale = float(scale)
@@ -228,7 +236,11 @@ def validate_and_repair(
         hint = _suggest_scale(extent)
         warnings.warn(
             f"{name}: largest extent {extent:.4g} m is implausible for an object in metres"
-            + (f"; if the file is in other units pass scale={hint:g} (or scale='auto')" if hint else ""),
+            + (
+                f"; if the file is in other units pass scale={hint:g} (or scale='auto')"
+                if hint
+                else ""
+            ),
             MeshScaleWarning,
             stacklevel=3,
         )
@@ -301,7 +313,9 @@ def validate_and_repair(
         m.apply_translation(-com)
     notable = [r for r in repairs if not r.startswith("merged")]  # STL always needs merging
     if notable:
-        warnings.warn(f"{name}: repaired on load: " + "; ".join(notable), MeshRepairWarning, stacklevel=3)
+        warnings.warn(
+            f"{name}: repaired on load: " + "; ".join(notable), MeshRepairWarning, stacklevel=3
+        )
     report = MeshReport(
         source=str(source),
         n_vertices=len(m.vertices),
@@ -354,7 +368,11 @@ def load_object(
     if isinstance(path_or_shape_name, trimesh.Trimesh):
         source = str(path_or_shape_name.metadata.get("name", "<mesh>"))
         return validate_and_repair(
-            path_or_shape_name, source=source, scale=scale, repair=repair, center=center,
+            path_or_shape_name,
+            source=source,
+            scale=scale,
+            repair=repair,
+            center=center,
             max_hole_fraction=max_hole_fraction,
         )
     key = str(path_or_shape_name)
@@ -364,7 +382,11 @@ def load_object(
     path = Path(key).expanduser()
     mesh = _read_file(path)
     return validate_and_repair(
-        mesh, source=str(path), scale=scale, repair=repair, center=center,
+        mesh,
+        source=str(path),
+        scale=scale,
+        repair=repair,
+        center=center,
         max_hole_fraction=max_hole_fraction,
     )
 

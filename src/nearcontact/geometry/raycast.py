@@ -238,34 +238,42 @@ class RayCaster:
             normal.reshape(batch + (3,)),
         )
 
-    def cast_prepared(self, rays: np.ndarray, max_distance: float = np.inf):
+    def cast_prepared(self, rays: np.ndarray, max_distance: float = np.inf, want_face: bool = True):
         """Fast path for callers that build their rays themselves (the wedge feature).
 
         ``rays`` : ``(n, 6)`` float32 C-contiguous ``[origin, unit direction]`` rows,
         object frame, already validated by the caller (finite, unit directions: this
         method checks neither). ``max_distance`` : scalar metres.
 
-        Returns ``(distance (n,) float32, face (n,) int64)``: ``np.inf`` / ``-1`` on a
-        miss or beyond ``max_distance``. Same hits as :meth:`cast`; no other work.
+        Returns ``(distance (n,) float32, face (n,) int64 or None)``: ``np.inf`` / ``-1``
+        on a miss or beyond ``max_distance``; ``face`` is None unless ``want_face``.
+        Same hits as :meth:`cast`; no other work.
         """
         n = rays.shape[0]
+        face = None
         if self.backend == "open3d":
             res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
-            t = res["t_hit"].numpy()
-            face = res["primitive_ids"].numpy().astype(np.int64)
-            face[face == np.int64(_O3D_INVALID)] = -1
+            t = res["t_hit"].numpy()  # inf on a miss
+            if want_face:
+                face = res["primitive_ids"].numpy().astype(np.int64)
+                face[face == np.int64(_O3D_INVALID)] = -1
         elif self.backend == "embree":
             res = self._scene.run(
                 np.ascontiguousarray(rays[:, :3]), np.ascontiguousarray(rays[:, 3:]), output=1
             )
             face = res["primID"].astype(np.int64)
-            t = res["tfar"]
+            t = np.where(face < 0, np.float32(np.inf), res["tfar"])
         else:
-            t, face = self._cast_numpy(rays[:, :3].astype(np.float64), rays[:, 3:].astype(np.float64))
+            t, face = self._cast_numpy(
+                rays[:, :3].astype(np.float64), rays[:, 3:].astype(np.float64)
+            )
+            t = np.where(face < 0, np.inf, t)
         t = np.asarray(t, dtype=np.float32).reshape(n)
-        miss = (face < 0) | (t > max_distance)
-        t = np.where(miss, np.float32(np.inf), t)
-        face = np.where(miss, -1, face)
+        beyond = t > max_distance
+        t[beyond] = np.inf
+        if not want_face:
+            return t, None
+        face[beyond] = -1
         return t, face
 
     def face_normals(self, face: np.ndarray) -> np.ndarray:

@@ -65,9 +65,20 @@ def save_sdf_slice(sdf, path, *, axis: int = 2, coordinate: float = 0.0, title: 
     hi = lo + (np.asarray(sdf.shape)[other] - 1) * sdf.voxel_size
     fig, ax = plt.subplots(figsize=(6, 5), dpi=100)
     vmax = float(np.abs(sl).max()) or 1.0
-    im = ax.imshow(sl.T, origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), cmap="RdBu", vmin=-vmax, vmax=vmax)
+    im = ax.imshow(
+        sl.T,
+        origin="lower",
+        extent=(lo[0], hi[0], lo[1], hi[1]),
+        cmap="RdBu",
+        vmin=-vmax,
+        vmax=vmax,
+    )
     ax.contour(
-        np.linspace(lo[0], hi[0], sl.shape[0]), np.linspace(lo[1], hi[1], sl.shape[1]), sl.T, levels=[0.0], colors="k"
+        np.linspace(lo[0], hi[0], sl.shape[0]),
+        np.linspace(lo[1], hi[1], sl.shape[1]),
+        sl.T,
+        levels=[0.0],
+        colors="k",
     )
     names = "xyz"
     ax.set_xlabel(f"{names[other[0]]} (m)")
