@@ -72,6 +72,32 @@ def grid_point_stack(hand) -> np.ndarray:
     return cached
 
 
+@njit(cache=True, inline="always")
+def _wedge_block(To, P, D, rays, bgh):
+    """Rays of grid row ``h`` of grid ``g`` of configuration ``b`` (``bgh`` flattened)."""
+    G = To.shape[1]
+    H, R, W = D.shape[1], D.shape[2], D.shape[3]
+    b = bgh // (G * H)
+    g = (bgh // H) % G
+    h = bgh % H
+    T = To[b, g]
+    base = bgh * R * W
+    for w in range(W):
+        px, py, pz = P[g, h, w, 0], P[g, h, w, 1], P[g, h, w, 2]
+        ox = T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]
+        oy = T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]
+        oz = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
+        for r in range(R):
+            dx, dy, dz = D[g, h, r, w, 0], D[g, h, r, w, 1], D[g, h, r, w, 2]
+            row = base + r * W + w
+            rays[row, 0] = ox
+            rays[row, 1] = oy
+            rays[row, 2] = oz
+            rays[row, 3] = T[0, 0] * dx + T[0, 1] * dy + T[0, 2] * dz
+            rays[row, 4] = T[1, 0] * dx + T[1, 1] * dy + T[1, 2] * dz
+            rays[row, 5] = T[2, 0] * dx + T[2, 1] * dy + T[2, 2] * dz
+
+
 @njit(cache=True, parallel=True)
 def wedge_rays(To, P, D, rays):
     """Build the wedge rays in image order ``(b, g, h, r, w)``.
@@ -80,57 +106,12 @@ def wedge_rays(To, P, D, rays):
     points; D (G, H, R, W, 3) float32 link-frame unit directions; rays
     (B*G*H*R*W, 6) float32 output ``[origin, direction]`` in the object frame.
     """
-    B, G = To.shape[0], To.shape[1]
-    H, R, W = D.shape[1], D.shape[2], D.shape[3]
-    for bgh in prange(B * G * H):
-        b = bgh // (G * H)
-        g = (bgh // H) % G
-        h = bgh % H
-        T = To[b, g]
-        base = bgh * R * W
-        for w in range(W):
-            px, py, pz = P[g, h, w, 0], P[g, h, w, 1], P[g, h, w, 2]
-            ox = T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]
-            oy = T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]
-            oz = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
-            for r in range(R):
-                dx, dy, dz = D[g, h, r, w, 0], D[g, h, r, w, 1], D[g, h, r, w, 2]
-                row = base + r * W + w
-                rays[row, 0] = ox
-                rays[row, 1] = oy
-                rays[row, 2] = oz
-                rays[row, 3] = T[0, 0] * dx + T[0, 1] * dy + T[0, 2] * dz
-                rays[row, 4] = T[1, 0] * dx + T[1, 1] * dy + T[1, 2] * dz
-                rays[row, 5] = T[2, 0] * dx + T[2, 1] * dy + T[2, 2] * dz
+    for bgh in prange(To.shape[0] * To.shape[1] * D.shape[1]):
+        _wedge_block(To, P, D, rays, bgh)
 
 
 @njit(cache=True)
 def wedge_rays_serial(To, P, D, rays):
-    """Serial :func:`wedge_rays` for small batches (no thread hand-off with the ray caster).
-
-    To (B, G, 4, 4) float64 object-from-link; P (G, H, W, 3) float64 link-frame grid
-    points; D (G, H, R, W, 3) float32 link-frame unit directions; rays
-    (B*G*H*R*W, 6) float32 output ``[origin, direction]`` in the object frame.
-    """
-    B, G = To.shape[0], To.shape[1]
-    H, R, W = D.shape[1], D.shape[2], D.shape[3]
-    for bgh in range(B * G * H):
-        b = bgh // (G * H)
-        g = (bgh // H) % G
-        h = bgh % H
-        T = To[b, g]
-        base = bgh * R * W
-        for w in range(W):
-            px, py, pz = P[g, h, w, 0], P[g, h, w, 1], P[g, h, w, 2]
-            ox = T[0, 0] * px + T[0, 1] * py + T[0, 2] * pz + T[0, 3]
-            oy = T[1, 0] * px + T[1, 1] * py + T[1, 2] * pz + T[1, 3]
-            oz = T[2, 0] * px + T[2, 1] * py + T[2, 2] * pz + T[2, 3]
-            for r in range(R):
-                dx, dy, dz = D[g, h, r, w, 0], D[g, h, r, w, 1], D[g, h, r, w, 2]
-                row = base + r * W + w
-                rays[row, 0] = ox
-                rays[row, 1] = oy
-                rays[row, 2] = oz
-                rays[row, 3] = T[0, 0] * dx + T[0, 1] * dy + T[0, 2] * dz
-                rays[row, 4] = T[1, 0] * dx + T[1, 1] * dy + T[1, 2] * dz
-                rays[row, 5] = T[2, 0] * dx + T[2, 1] * dy + T[2, 2] * dz
+    """Serial :func:`wedge_rays` for small batches (no thread hand-off with the ray caster)."""
+    for bgh in range(To.shape[0] * To.shape[1] * D.shape[1]):
+        _wedge_block(To, P, D, rays, bgh)
