@@ -556,3 +556,33 @@ def trilinear_gradient(values, origin, inv_h, pts, out, eps):
 SERIAL_BELOW = 32768
 trilinear_serial = njit(cache=True)(trilinear.py_func)
 trilinear_gradient_serial = njit(cache=True)(trilinear_gradient.py_func)
+
+
+# --------------------------------------------------------------------- rays
+@njit(cache=True)
+def pack_rays(o, d, rays):
+    """Validate and pack rays: ``rays[i] = [o[i], d[i] / |d[i]|]`` (float32).
+
+    o, d (n, 3) float arrays. Returns ``(code, index)``: 0 ok; 1 a non-finite origin,
+    2 a non-finite direction, 3 a zero direction, at ray ``index``. One serial pass (the
+    ray caster's own thread pool runs right after).
+    """
+    n = o.shape[0]
+    for i in range(n):
+        ox, oy, oz = o[i, 0], o[i, 1], o[i, 2]
+        if not ((ox - ox) == 0.0 and (oy - oy) == 0.0 and (oz - oz) == 0.0):
+            return 1, i
+        dx, dy, dz = np.float64(d[i, 0]), np.float64(d[i, 1]), np.float64(d[i, 2])
+        n2 = dx * dx + dy * dy + dz * dz
+        if not ((n2 - n2) == 0.0):
+            return 2, i
+        if n2 == 0.0:
+            return 3, i
+        inv = 1.0 / np.sqrt(n2)
+        rays[i, 0] = ox
+        rays[i, 1] = oy
+        rays[i, 2] = oz
+        rays[i, 3] = dx * inv
+        rays[i, 4] = dy * inv
+        rays[i, 5] = dz * inv
+    return 0, -1

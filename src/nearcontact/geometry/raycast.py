@@ -32,6 +32,7 @@ import numpy as np
 import trimesh
 
 from ..errors import InputShapeError, InvalidMeshError, RayCastError
+from ._kernels import pack_rays
 
 BACKENDS = ("open3d", "embree", "numpy")
 _BACKEND_MODULES = {"open3d": "open3d", "embree": "embreex", "numpy": "numpy"}
@@ -181,16 +182,6 @@ class RayCaster:
             raise InputShapeError(
                 f"origins {o.shape} and directions {d.shape} do not broadcast"
             ) from None
-        if not np.all(np.isfinite(o)):
-            raise InputShapeError("origins contains non-finite (NaN or inf) values")
-        dtype = np.float64 if self.backend == "numpy" else np.float32
-        d = d.astype(dtype, copy=False)
-        n2 = np.einsum("...i,...i->...", d, d)
-        if not np.all(np.isfinite(n2)):
-            raise InputShapeError("directions contains non-finite (NaN or inf) values")
-        if np.any(n2 == 0):
-            idx = np.argwhere(n2 == 0)[0]
-            raise InputShapeError(f"directions has a zero-length vector at index {tuple(idx)}")
         md = np.asarray(max_distance, dtype=np.float64)
         if np.any(np.isnan(md)) or np.any(md < 0):
             raise InputShapeError(f"max_distance must be >= 0 (metres), got {max_distance!r}")
@@ -201,30 +192,51 @@ class RayCaster:
                 f"max_distance {md.shape} does not broadcast to the ray batch {batch}"
             ) from None
         n = int(np.prod(batch, dtype=np.int64))
-        du = d / np.sqrt(n2)[..., None]
+        if o.dtype.kind != "f":
+            o = o.astype(np.float64)
+        if d.dtype.kind != "f":
+            d = d.astype(np.float64)
+        oo = (
+            o.reshape(n, 3)
+            if o.shape[:-1] == batch
+            else np.broadcast_to(o, batch + (3,)).reshape(n, 3)
+        )
+        dd = (
+            d.reshape(n, 3)
+            if d.shape[:-1] == batch
+            else np.broadcast_to(d, batch + (3,)).reshape(n, 3)
+        )
+        # one pass: validate, normalise and pack [origin, unit direction] as float32
+        rays = np.empty((n, 6), dtype=np.float32)
+        code, bad = pack_rays(np.ascontiguousarray(oo), np.ascontiguousarray(dd), rays)
+        if code == 1:
+            raise InputShapeError("origins contains non-finite (NaN or inf) values")
+        if code == 2:
+            raise InputShapeError("directions contains non-finite (NaN or inf) values")
+        if code == 3:
+            idx = np.unravel_index(int(bad), batch) if batch else ()
+            raise InputShapeError(
+                f"directions has a zero-length vector at index {tuple(int(i) for i in idx)}"
+            )
 
         if self.backend == "open3d":
-            rays = np.empty(batch + (6,), dtype=np.float32)
-            rays[..., :3] = o
-            rays[..., 3:] = du
-            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays.reshape(n, 6)))
+            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
             t = res["t_hit"].numpy()
             ids = res["primitive_ids"].numpy()
             hit = ids != _O3D_INVALID
             face = ids.astype(np.int64)
         elif self.backend == "embree":
-            oo = np.empty(batch + (3,), dtype=np.float32)
-            oo[...] = o
-            dd = np.empty(batch + (3,), dtype=np.float32)
-            dd[...] = du
-            res = self._scene.run(oo.reshape(n, 3), dd.reshape(n, 3), output=1)
+            res = self._scene.run(
+                np.ascontiguousarray(rays[:, :3]), np.ascontiguousarray(rays[:, 3:]), output=1
+            )
             face = res["primID"].astype(np.int64)
             t = res["tfar"]
             hit = face >= 0
         else:
-            oo = np.broadcast_to(o.astype(np.float64, copy=False), batch + (3,)).reshape(n, 3)
-            dd = np.broadcast_to(du, batch + (3,)).reshape(n, 3)
-            t, face = self._cast_numpy(oo, dd)
+            # the exact reference works in float64 on the caller's values
+            d64 = dd.astype(np.float64)
+            du = d64 / np.linalg.norm(d64, axis=1, keepdims=True)
+            t, face = self._cast_numpy(oo.astype(np.float64), du)
             hit = face >= 0
         if md.ndim or np.isfinite(md):
             hit &= t <= np.broadcast_to(md, batch).reshape(n)
