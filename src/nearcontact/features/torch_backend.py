@@ -78,9 +78,12 @@ class TorchHandKinematics:
         self.parent = [index[joints[k].parent] for k in range(len(joints))]
         self.child = [index[joints[k].child] for k in range(len(joints))]
         self.types = [joints[k].type for k in range(len(joints))]
-        t = lambda a: torch.as_tensor(
-            np.array(a, dtype=np.float64), dtype=self.dtype, device=self.device
-        )  # noqa: E731
+
+        def t(a):
+            return torch.as_tensor(
+                np.array(a, dtype=np.float64), dtype=self.dtype, device=self.device
+            )
+
         self.origins = t(np.stack([j.origin for j in joints])) if joints else None
         self.axes = (
             t(np.stack([np.asarray(j.axis, float) / np.linalg.norm(j.axis) for j in joints]))
