@@ -169,22 +169,29 @@ def _tri_d2(px, py, pz, V, F, t):
     return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
 
 
+@njit(cache=True, inline="always")
+def _tri_cells(V, F, t, lo, c, nx, ny, nz, delta):
+    """Index range ``(i0, i1, j0, j1, k0, k1)`` of the cells within ``delta`` of triangle ``t``'s box."""
+    mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
+    mn1 = min(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) - delta
+    mn2 = min(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) - delta
+    mx0 = max(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) + delta
+    mx1 = max(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) + delta
+    mx2 = max(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) + delta
+    i0 = max(int(math.floor((mn0 - lo[0]) / c)), 0)
+    j0 = max(int(math.floor((mn1 - lo[1]) / c)), 0)
+    k0 = max(int(math.floor((mn2 - lo[2]) / c)), 0)
+    i1 = min(int(math.floor((mx0 - lo[0]) / c)), nx - 1)
+    j1 = min(int(math.floor((mx1 - lo[1]) / c)), ny - 1)
+    k1 = min(int(math.floor((mx2 - lo[2]) / c)), nz - 1)
+    return i0, i1, j0, j1, k0, k1
+
+
 @njit(cache=True)
 def _grid_min_d2(V, F, lo, c, nx, ny, nz, delta, cellD2):
     """Per cell the squared distance of its centre to the nearest triangle within delta."""
     for t in range(F.shape[0]):
-        mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
-        mn1 = min(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) - delta
-        mn2 = min(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) - delta
-        mx0 = max(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) + delta
-        mx1 = max(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) + delta
-        mx2 = max(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) + delta
-        i0 = max(int(math.floor((mn0 - lo[0]) / c)), 0)
-        j0 = max(int(math.floor((mn1 - lo[1]) / c)), 0)
-        k0 = max(int(math.floor((mn2 - lo[2]) / c)), 0)
-        i1 = min(int(math.floor((mx0 - lo[0]) / c)), nx - 1)
-        j1 = min(int(math.floor((mx1 - lo[1]) / c)), ny - 1)
-        k1 = min(int(math.floor((mx2 - lo[2]) / c)), nz - 1)
+        i0, i1, j0, j1, k0, k1 = _tri_cells(V, F, t, lo, c, nx, ny, nz, delta)
         for i in range(i0, i1 + 1):
             x = lo[0] + (i + 0.5) * c
             for j in range(j0, j1 + 1):
@@ -201,18 +208,7 @@ def _grid_min_d2(V, F, lo, c, nx, ny, nz, delta, cellD2):
 def _grid_fill(V, F, lo, c, nx, ny, nz, delta, r, limit, cellD2, counts, starts, tris, tdist, fill):
     """Count (fill=False) or store (fill=True) the candidate triangles of each cell."""
     for t in range(F.shape[0]):
-        mn0 = min(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) - delta
-        mn1 = min(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) - delta
-        mn2 = min(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) - delta
-        mx0 = max(V[F[t, 0], 0], V[F[t, 1], 0], V[F[t, 2], 0]) + delta
-        mx1 = max(V[F[t, 0], 1], V[F[t, 1], 1], V[F[t, 2], 1]) + delta
-        mx2 = max(V[F[t, 0], 2], V[F[t, 1], 2], V[F[t, 2], 2]) + delta
-        i0 = max(int(math.floor((mn0 - lo[0]) / c)), 0)
-        j0 = max(int(math.floor((mn1 - lo[1]) / c)), 0)
-        k0 = max(int(math.floor((mn2 - lo[2]) / c)), 0)
-        i1 = min(int(math.floor((mx0 - lo[0]) / c)), nx - 1)
-        j1 = min(int(math.floor((mx1 - lo[1]) / c)), ny - 1)
-        k1 = min(int(math.floor((mx2 - lo[2]) / c)), nz - 1)
+        i0, i1, j0, j1, k0, k1 = _tri_cells(V, F, t, lo, c, nx, ny, nz, delta)
         for i in range(i0, i1 + 1):
             x = lo[0] + (i + 0.5) * c
             for j in range(j0, j1 + 1):
