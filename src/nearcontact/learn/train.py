@@ -300,6 +300,22 @@ def _fit(torch, model, params, X, Y, config, progress, val=None, desc="train"):
     return history, seconds
 
 
+def _result(model, history, transform, norm, config, n_train, seconds, extra=None):
+    """The :class:`TrainResult` of a training or fine-tuning run."""
+    kw = {} if extra is None else {"extra": extra}
+    return TrainResult(
+        model=model,
+        history=history,
+        label_transform=transform,
+        feature_norm=norm,
+        config=config,
+        n_train=n_train,
+        train_seconds=seconds,
+        samples_per_s=n_train * config.epochs / seconds if seconds > 0 else 0.0,
+        **kw,
+    )
+
+
 # ------------------------------------------------------------------- public
 
 
@@ -339,16 +355,7 @@ def train_model(
             model.set_input_stats(X)
         history, seconds = _fit(torch, model, model.parameters(), X, Y, config, progress, val)
     history["finetuned"] = False
-    return TrainResult(
-        model=model,
-        history=history,
-        label_transform=transform,
-        feature_norm=norm,
-        config=config,
-        n_train=len(idx),
-        train_seconds=seconds,
-        samples_per_s=len(idx) * config.epochs / seconds if seconds > 0 else 0.0,
-    )
+    return _result(model, history, transform, norm, config, len(idx), seconds)
 
 
 def finetune(
@@ -421,17 +428,8 @@ def finetune(
         for p in m.parameters():
             p.requires_grad_(True)
     history["finetuned"] = True
-    return TrainResult(
-        model=m,
-        history=history,
-        label_transform=transform,
-        feature_norm=norm,
-        config=config,
-        n_train=len(idx),
-        train_seconds=seconds,
-        samples_per_s=len(idx) * config.epochs / seconds if seconds > 0 else 0.0,
-        extra={"freeze_conv": bool(freeze_conv), "pretrained_spec": dict(spec)},
-    )
+    extra = {"freeze_conv": bool(freeze_conv), "pretrained_spec": dict(spec)}
+    return _result(m, history, transform, norm, config, len(idx), seconds, extra)
 
 
 def predict_arrays(model, X, label_transform: LabelTransform, task: str, batch_size: int = 1024):
