@@ -30,11 +30,13 @@ Method: conservative advancement, exact to the threshold
       > 30 deg) and a seeded uniform surface sample (one point per ~``SAMPLE_SPACING``
       squared of area, 200..1000 per link). Points are grouped into spatially compact
       clusters of ``CLUSTER_SIZE`` (Morton order) with a bounding sphere each.
-    * **Distances.** A point's distance to the object is read from the object's TSDF
-      (trilinear; since the voxel values are exact, the interpolant is within
-      ``eps = sqrt(3)/2 * voxel_size`` of the true distance, so ``tsdf - eps`` is a lower
-      bound) and, inside a band of ``band = eps + 1 mm`` around the surface, computed
-      **exactly** against the mesh: a uniform grid (1 mm cells or coarser for large
+    * **Distances.** A point's distance to the object is bounded from below by the
+      object's TSDF: since the voxel values are exact and the signed distance is
+      1-Lipschitz, both the trilinear interpolant minus ``eps = sqrt(3)/2 * voxel_size``
+      and each corner's cone bound ``d(corner) - |p - corner|`` are lower bounds (the
+      larger is used; the cone bound is within ``0.37 voxel`` of the truth near a flat
+      surface). Inside a band of ``band = eps + 1 mm`` around the surface the distance
+      is computed **exactly** against the mesh: a uniform grid (1 mm cells or coarser for large
       objects) holds, per cell near the surface, the few triangles that can be closest
       to any point of the cell (those within ``D(centre) + 2 r`` of the cell centre,
       ``r`` the half cell diagonal), so a query tests a handful of triangles; the sign
@@ -56,6 +58,15 @@ Method: conservative advancement, exact to the threshold
       ``threshold / 2`` in a step; a DOF stops when a link it moves is within
       ``threshold``. When a link is farther than ``band`` plus its sample spacing the
       bound also subtracts the spacing, so nothing between samples can cross.
+    * **Work saved without changing the bounds' validity.** Exact distances are
+      computed lazily, cluster by cluster in increasing order of their bound, only for
+      clusters that may touch (bound <= ``threshold``) or whose bound would allow a
+      smaller step than the clusters already exact: the step and the contact decisions
+      are those of computing every exact distance. A cluster farther than ``band`` plus
+      the spacing keeps its last value minus a bound on how far it moved since (its
+      speed bound times the steps taken, still a lower bound) while that value allows
+      a step of at least :data:`SKIP_FACTOR` times the previous one, and is re-evaluated
+      otherwise; the step can then grow by at most that factor per iteration.
     * **Contacts.** At the end every link within the threshold reports each of its
       samples within the threshold (exact closest point on the object, normal into
       the object: the unit vector from the link point to the closest point, or minus
@@ -109,6 +120,9 @@ MAX_EXACT_CELLS = 4_000_000
 BAND_MARGIN = 0.001  #: band = eps + BAND_MARGIN (m)
 SAMPLE_SEED = 20240611  #: seed of the link surface sampling (deterministic)
 PATCH_MIN_EXTENT = 0.002  #: patches smaller than this (m) stay one contact
+LB_SLACK = 1e-7  #: subtracted from TSDF lower bounds (float32 voxel rounding), m
+CONE_FAR = 0.02  #: beyond this interpolated distance (m) the cone bound is skipped
+SKIP_FACTOR = 2.0  #: far clusters allowing a step >= this x the last one are not re-evaluated
 
 
 # =========================================================================== kernels
@@ -305,27 +319,60 @@ def _exact(px, py, pz, lo, inv_c, dims, cell_base, cstart, ctris, cdist, V, F, f
 
 
 @njit(cache=True, inline="always")
-def _tsdf(px, py, pz, tv, to, tinv_h):
+def _tsdf_lb(px, py, pz, tv, to, tinv_h, eps):
+    """(lower bound of the signed distance at p, trilinear TSDF value at p).
+
+    The voxel values are exact distances (clamped at +-truncation), so two bounds hold:
+    the interpolant minus ``eps`` and, since the signed distance is 1-Lipschitz, the
+    cone bound ``d(c) - |p - c|`` of each of the 8 corners of p's cell (valid for
+    clamped positive values too, and for points outside the grid). The cone bound is
+    within ``0.37 h`` of the truth for a planar surface (``0.87 h`` for the interpolant);
+    it is skipped beyond :data:`CONE_FAR`, where it would change a bound by < 10 %.
+    """
     nx, ny, nz = tv.shape
-    fx = (px - to[0]) * tinv_h
-    fy = (py - to[1]) * tinv_h
-    fz = (pz - to[2]) * tinv_h
-    fx = min(max(fx, 0.0), nx - 1.0)
-    fy = min(max(fy, 0.0), ny - 1.0)
-    fz = min(max(fz, 0.0), nz - 1.0)
+    fx = min(max((px - to[0]) * tinv_h, 0.0), nx - 1.0)
+    fy = min(max((py - to[1]) * tinv_h, 0.0), ny - 1.0)
+    fz = min(max((pz - to[2]) * tinv_h, 0.0), nz - 1.0)
     i = min(int(fx), nx - 2)
     j = min(int(fy), ny - 2)
     k = min(int(fz), nz - 2)
     tx = fx - i
     ty = fy - j
     tz = fz - k
-    c00 = tv[i, j, k] * (1.0 - tz) + tv[i, j, k + 1] * tz
-    c01 = tv[i, j + 1, k] * (1.0 - tz) + tv[i, j + 1, k + 1] * tz
-    c10 = tv[i + 1, j, k] * (1.0 - tz) + tv[i + 1, j, k + 1] * tz
-    c11 = tv[i + 1, j + 1, k] * (1.0 - tz) + tv[i + 1, j + 1, k + 1] * tz
-    c0 = c00 * (1.0 - ty) + c01 * ty
-    c1 = c10 * (1.0 - ty) + c11 * ty
-    return c0 * (1.0 - tx) + c1 * tx
+    v000 = tv[i, j, k]
+    v001 = tv[i, j, k + 1]
+    v010 = tv[i, j + 1, k]
+    v011 = tv[i, j + 1, k + 1]
+    v100 = tv[i + 1, j, k]
+    v101 = tv[i + 1, j, k + 1]
+    v110 = tv[i + 1, j + 1, k]
+    v111 = tv[i + 1, j + 1, k + 1]
+    c0 = (v000 * (1.0 - tz) + v001 * tz) * (1.0 - ty) + (v010 * (1.0 - tz) + v011 * tz) * ty
+    c1 = (v100 * (1.0 - tz) + v101 * tz) * (1.0 - ty) + (v110 * (1.0 - tz) + v111 * tz) * ty
+    s = c0 * (1.0 - tx) + c1 * tx
+    if s - eps > CONE_FAR:
+        return s - eps - LB_SLACK, s  # far: the cone bound gains little there
+    h = 1.0 / tinv_h
+    x0 = px - (to[0] + i * h)
+    y0 = py - (to[1] + j * h)
+    z0 = pz - (to[2] + k * h)
+    xa = x0 * x0
+    xb = (x0 - h) * (x0 - h)
+    ya = y0 * y0
+    yb = (y0 - h) * (y0 - h)
+    za = z0 * z0
+    zb = (z0 - h) * (z0 - h)
+    lb = s - eps
+    lb = max(lb, v000 - math.sqrt(xa + ya + za))
+    lb = max(lb, v001 - math.sqrt(xa + ya + zb))
+    lb = max(lb, v010 - math.sqrt(xa + yb + za))
+    lb = max(lb, v011 - math.sqrt(xa + yb + zb))
+    lb = max(lb, v100 - math.sqrt(xb + ya + za))
+    lb = max(lb, v101 - math.sqrt(xb + ya + zb))
+    lb = max(lb, v110 - math.sqrt(xb + yb + za))
+    lb = max(lb, v111 - math.sqrt(xb + yb + zb))
+    # float32 voxel values: rounding below 1e-8 m for |d| <= 0.1 m
+    return lb - LB_SLACK, s
 
 
 @njit(cache=True, inline="always")
@@ -338,27 +385,37 @@ def _aabb_dist(px, py, pz, lo, hi):
 
 @njit(cache=True, inline="always")
 def _coarse_lb(px, py, pz, alo, ahi, tv, to, tinv_h, eps):
-    a = _aabb_dist(px, py, pz, alo, ahi)
-    s = _tsdf(px, py, pz, tv, to, tinv_h) - eps
-    return max(a, s)
+    """Lower bound of the signed distance at p from its box distance and the TSDF."""
+    lb, _ = _tsdf_lb(px, py, pz, tv, to, tinv_h, eps)
+    return max(_aabb_dist(px, py, pz, alo, ahi), lb)
 
 
 @njit(cache=True, inline="always")
-def _point_lb(
-    px, py, pz, alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn,
-    en, vn,
-):  # fmt: skip
-    """Lower bound of the signed distance of p to the object; exact within the band."""
-    a = _aabb_dist(px, py, pz, alo, ahi)
-    s = _tsdf(px, py, pz, tv, to, tinv_h)
-    if a > band or s - eps > band:
-        return max(a, s - eps)
-    found, d, _, _, _, _ = _exact(px, py, pz, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn)
+def _xform(T, pts, m):
+    """Point ``m`` of ``pts`` mapped by the 3 x 4 transform ``T``."""
+    p0 = pts[m, 0]
+    p1 = pts[m, 1]
+    p2 = pts[m, 2]
+    x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
+    y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
+    z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
+    return x, y, z
+
+
+@njit(cache=True, inline="always")
+def _exact_or_bound(x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn):
+    """Exact signed distance of a point within the band; the band-clamped bound when its
+    cell holds no candidates (it is then farther than the band from the surface)."""
+    found, d, _, _, _, _ = _exact(x, y, z, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn)
     if found:
         return d
     if s > 0.0:
-        return max(s - eps, band, a)
-    return min(s - eps, -band)
+        return max(lb, band, a)
+    return min(lb, -band)
+
+
+#: _link_eval modes: every in-band point exact / lazily for a closing step / exact minimum
+_ALL, _STEP, _MIN = 0, 1, 2
 
 
 @njit(cache=True)
@@ -367,14 +424,45 @@ def _link_eval(
     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
     feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
-    half_thr, scratch,
+    half_thr, mode, scratch, pscr, flag, moved, t_skip,
 ):  # fmt: skip
     """One link at pose ``T`` (3 x 4, object frame): (distance lower bound, safe step).
 
-    ``Vc`` (K,) cluster speed bounds, ``vlink`` the link's largest; ``scratch`` (K,)."""
+    ``Vc`` (K,) cluster speed bounds, ``vlink`` the link's largest; ``scratch`` (K,)
+    cluster values, ``pscr`` (P,) point scratch, ``flag`` (K,) int8 scratch.
+    ``t_skip > 0`` (closing): ``scratch`` holds each cluster's value at its last
+    evaluation and ``moved`` (K,) a bound on its motion since (metres); a far cluster
+    whose bound allows a step >= ``t_skip`` keeps its decayed value unevaluated.
+
+    Pass 1 bounds every cluster: by its centre's bound minus its radius, or (within the
+    band) by the minimum of its points' bounds, where a point that may be within the
+    band needs an exact distance. Those exact distances are computed for every such
+    point in mode ``_ALL``; lazily otherwise, cluster by cluster, in increasing order of
+    the bound: ``_STEP`` (closing) refines a cluster when it may touch (bound <=
+    ``2 half_thr``) or when its bound allows a smaller step than the refined clusters
+    do, so the step and the contact decision equal those of ``_ALL``; ``_MIN`` refines
+    until the smallest value is exact, so the returned distance equals ``_ALL``'s.
+    """
     nf = feats.shape[0]
+    k0 = link_cl[li]
+    k1 = link_cl[li + 1]
+    lazy = mode != _ALL
     dmin = np.inf
-    for k in range(link_cl[li], link_cl[li + 1]):
+    far = band + spacing[li]
+    for k in range(k0, k1):
+        if t_skip > 0.0:
+            # the cluster's last value minus how far it may have moved since is still a
+            # lower bound; keep it while it is far and cannot limit this step (the step
+            # may then grow at most by 1 / SKIP_FACTOR of the last one per iteration)
+            lbk = scratch[k] - moved[k]
+            if lbk > far and (Vc[k] <= 0.0 or lbk - spacing[li] - half_thr >= t_skip * Vc[k]):
+                scratch[k] = lbk
+                moved[k] = 0.0
+                flag[k] = 0
+                if lbk < dmin:
+                    dmin = lbk
+                continue
+            moved[k] = 0.0
         c0 = cl_center[k, 0]
         c1 = cl_center[k, 1]
         c2 = cl_center[k, 2]
@@ -382,27 +470,95 @@ def _link_eval(
         y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
         z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
         lbc = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k]
+        flag[k] = 0
         if lbc > band:
             dk = lbc
         else:
             dk = np.inf
             for m in range(cl_start[k], cl_start[k + 1]):
-                p0 = pts[m, 0]
-                p1 = pts[m, 1]
-                p2 = pts[m, 2]
-                x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
-                y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
-                z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
-                d = _point_lb(
-                    x, y, z, alo, ahi, tv, to, tinv_h, eps, band,
-                    glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
-                )  # fmt: skip
+                x, y, z = _xform(T, pts, m)
+                a = _aabb_dist(x, y, z, alo, ahi)
+                lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+                d = max(a, lb)
+                if a > band or lb > band:
+                    if lazy:
+                        pscr[m] = np.inf  # final: no exact distance needed
+                elif lazy:
+                    pscr[m] = s  # pending: exact distance when refined
+                    flag[k] = 1
+                else:
+                    d = _exact_or_bound(
+                        x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
+                    )  # fmt: skip
                 if d < dk:
                     dk = d
         scratch[k] = dk
         if dk < dmin:
             dmin = dk
+    # the guard and the spacing term are decided on the bounds; where they say "guard"
+    # and the exact values would not, the features are checked and the spacing is not
+    # subtracted, which is as safe
     guard = dmin < band + spacing[li]
+    sub = 0.0 if guard else spacing[li]
+    if lazy:
+        tau_ref = np.inf  # smallest step allowed by the clusters already final
+        d_ref = np.inf  # smallest final value
+        for k in range(k0, k1):
+            if flag[k] == 0:
+                if scratch[k] < d_ref:
+                    d_ref = scratch[k]
+                if Vc[k] > 0.0:
+                    tk = (scratch[k] - sub - half_thr) / Vc[k]
+                    if tk < tau_ref:
+                        tau_ref = tk
+        while True:
+            kb = -1
+            best = np.inf
+            for k in range(k0, k1):
+                if flag[k] != 1:
+                    continue
+                if mode == _MIN:
+                    key = scratch[k]
+                elif scratch[k] <= 2.0 * half_thr:
+                    key = -np.inf  # may touch: always refined
+                elif Vc[k] > 0.0:
+                    key = (scratch[k] - sub - half_thr) / Vc[k]
+                else:
+                    key = np.inf
+                if key < best or kb < 0:
+                    best = key
+                    kb = k
+            if kb < 0:
+                break
+            if mode == _MIN:
+                if best >= d_ref:
+                    break
+            elif best > -np.inf and best >= tau_ref:
+                break
+            dk = np.inf
+            for m in range(cl_start[kb], cl_start[kb + 1]):
+                x, y, z = _xform(T, pts, m)
+                a = _aabb_dist(x, y, z, alo, ahi)
+                lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+                d = max(a, lb)
+                if pscr[m] != np.inf:
+                    d = _exact_or_bound(
+                        x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
+                    )  # fmt: skip
+                if d < dk:
+                    dk = d
+            scratch[kb] = dk
+            flag[kb] = 0
+            if dk < d_ref:
+                d_ref = dk
+            if Vc[kb] > 0.0:
+                tk = (dk - sub - half_thr) / Vc[kb]
+                if tk < tau_ref:
+                    tau_ref = tk
+        dmin = np.inf
+        for k in range(k0, k1):
+            if scratch[k] < dmin:
+                dmin = scratch[k]
     dg = np.inf  # nearest object feature found within the band
     if guard and nf > 0 and l_has[li]:
         # inverse of T: R^T, -R^T t
@@ -422,8 +578,7 @@ def _link_eval(
             if found and d < dg:
                 dg = d
     tau = np.inf
-    sub = 0.0 if guard else spacing[li]
-    for k in range(link_cl[li], link_cl[li + 1]):
+    for k in range(k0, k1):
         v = Vc[k]
         if v > 0.0:
             tk = (scratch[k] - sub - half_thr) / v
@@ -450,32 +605,35 @@ def _pose_3x4(T_oh, b, T_hl, li, T):
 
 @njit(cache=True, parallel=True)
 def _distance_kernel(
-    T_oh, T_hl, link_on, Vc, Vlink,
+    T_oh, T_hl, link_on,
     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
     feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
-    half_thr, scratch, out_d, out_tau,
+    half_thr, out_d,
 ):  # fmt: skip
-    """Per (grasp, link): distance lower bound (exact near contact) and safe time step."""
+    """Per (grasp, link): the distance lower bound, exact within the band (inf where off)."""
     B = T_oh.shape[0]
     L = link_on.shape[1]
+    K = cl_radius.shape[0]
     for b in prange(B):
         T = np.empty((3, 4))
+        Vc = np.zeros(K)
+        scratch = np.empty(max(K, 1))
+        pscr = np.empty(pts.shape[0])
+        flag = np.zeros(max(K, 1), np.int8)
         for li in range(L):
             out_d[b, li] = np.inf
-            out_tau[b, li] = np.inf
             if not link_on[b, li]:
                 continue
             _pose_3x4(T_oh, b, T_hl[b], li, T)
-            d, tau = _link_eval(
-                T, li, Vc[b], Vlink[b, li],
+            d, _ = _link_eval(
+                T, li, Vc, 0.0,
                 pts, cl_start, cl_center, cl_radius, link_cl, spacing,
                 alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
                 feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF,
-                lfn, len_, lvn, half_thr, scratch[b],
+                lfn, len_, lvn, half_thr, _MIN, scratch, pscr, flag, Vc, -1.0,
             )  # fmt: skip
             out_d[b, li] = d
-            out_tau[b, li] = tau
 
 
 @njit(cache=True, inline="always")
@@ -524,7 +682,7 @@ def _fk_one(jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, r
 @njit(cache=True, parallel=True)
 def _close_kernel(
     T_oh, q, q_start, active, reason, frozen, fval, frozen_q, t_first, n_iter,
-    vel, target, jdof, jmult, joff, jlo, jhi, absmv, U, has_mesh, Rsp, link_group,
+    vel, target, jdof, jmult, joff, jlo, jhi, absmv, U, has_mesh, RspT, link_group,
     dof_group, n_groups, breakaway, max_steps, thr,
     order, parent, child, types, origins, axes, RoK, RoK2, T_root, root,
     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
@@ -543,11 +701,17 @@ def _close_kernel(
         mov = np.zeros(J, np.bool_)
         drv = np.zeros(J, np.bool_)
         w = np.zeros(J)
+        w_prev = np.full(J, -1.0)
         T_hl = np.empty((L, 4, 4))
         M = np.empty((3, 3))
         T = np.empty((3, 4))
         Vc = np.zeros(K)
+        vl = np.zeros(L)
         scr = np.zeros(max(K, 1))
+        pscr = np.empty(pts.shape[0])
+        flag = np.zeros(max(K, 1), np.int8)
+        moved = np.full(max(K, 1), np.inf)  # nothing evaluated yet
+        t_prev = np.full(max(n_groups, 1), np.inf)
         dl = np.empty(L)
         taul = np.empty(L)
         on = np.zeros(L, np.bool_)
@@ -586,28 +750,39 @@ def _close_kernel(
             _fk_one(
                 jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, T_hl, M
             )
-            for k in range(K):
-                acc = 0.0
-                for j in range(J):
-                    acc += w[j] * Rsp[j, k]
-                Vc[k] = acc
+            # cluster speed bounds: they change only when a joint stops or freezes
+            changed = False
+            for j in range(J):
+                if w[j] != w_prev[j]:
+                    changed = True
+                w_prev[j] = w[j]
+            if changed:
+                for li in range(L):
+                    vmax = 0.0
+                    for k in range(link_cl[li], link_cl[li + 1]):
+                        acc = 0.0
+                        for j in range(J):
+                            acc += w[j] * RspT[k, j]
+                        Vc[k] = acc
+                        if acc > vmax:
+                            vmax = acc
+                    vl[li] = vmax
             any_contact = False
             for li in range(L):
                 dl[li] = np.inf
                 taul[li] = np.inf
                 if not on[li]:
                     continue
-                vlink = 0.0
-                for k in range(link_cl[li], link_cl[li + 1]):
-                    if Vc[k] > vlink:
-                        vlink = Vc[k]
                 _pose_3x4(T_oh, b, T_hl, li, T)
+                t_skip = -1.0
+                if link_group[li] >= 0:
+                    t_skip = SKIP_FACTOR * t_prev[link_group[li]]
                 d, tau = _link_eval(
-                    T, li, Vc, vlink,
+                    T, li, Vc, vl[li],
                     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
                     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn,
                     en, vn, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst,
-                    ltr, ltd, LV, LF, lfn, len_, lvn, half, scr,
+                    ltr, ltd, LV, LF, lfn, len_, lvn, half, _STEP, scr, pscr, flag, moved, t_skip,
                 )  # fmt: skip
                 dl[li] = d
                 taul[li] = tau
@@ -683,6 +858,16 @@ def _close_kernel(
                 g = link_group[li]
                 if g >= 0 and on[li] and taul[li] < tg[g]:
                     tg[g] = taul[li]
+            # motion bound of every cluster over this step (links that no longer move
+            # are never evaluated again)
+            for li in range(L):
+                g = link_group[li]
+                if g >= 0 and on[li]:
+                    t = max(tg[g], 0.0)
+                    for k in range(link_cl[li], link_cl[li + 1]):
+                        moved[k] += Vc[k] * t
+            for g in range(n_groups):
+                t_prev[g] = max(tg[g], 0.0)
             for dd in range(D):
                 g = dof_group[dd]
                 if g < 0 or not act[dd]:
@@ -701,7 +886,8 @@ def _close_kernel(
 
 @njit(cache=True, parallel=True)
 def _contact_kernel(
-    pairs, T_oh, T_hl, pts, link_pt, alo, ahi, tv, to, tinv_h, eps, band,
+    pairs, T_oh, T_hl, pts, cl_start, cl_center, cl_radius, link_cl,
+    alo, ahi, tv, to, tinv_h, eps, band,
     glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
     feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
     thr, counts, offsets, out, fill,
@@ -721,38 +907,45 @@ def _contact_kernel(
                     acc += T_oh[b, r, m] * T_hl[b, li, m, cc]
                 T[r, cc] = acc
         cnt = 0
-        for m in range(link_pt[li], link_pt[li + 1]):
-            p0 = pts[m, 0]
-            p1 = pts[m, 1]
-            p2 = pts[m, 2]
-            x = T[0, 0] * p0 + T[0, 1] * p1 + T[0, 2] * p2 + T[0, 3]
-            y = T[1, 0] * p0 + T[1, 1] * p1 + T[1, 2] * p2 + T[1, 3]
-            z = T[2, 0] * p0 + T[2, 1] * p1 + T[2, 2] * p2 + T[2, 3]
-            found, d, qx, qy, qz, t = _exact(
-                x, y, z, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn
-            )
-            if not found or d > thr:
-                continue
-            if fill:
-                row = offsets[q] + cnt
-                dx = qx - x
-                dy = qy - y
-                dz = qz - z
-                nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if nrm > 1e-7:
-                    sg = 1.0 if d >= 0.0 else -1.0
-                    out[row, 3] = sg * dx / nrm
-                    out[row, 4] = sg * dy / nrm
-                    out[row, 5] = sg * dz / nrm
-                else:
-                    out[row, 3] = -fn[t, 0]
-                    out[row, 4] = -fn[t, 1]
-                    out[row, 5] = -fn[t, 2]
-                out[row, 0] = qx
-                out[row, 1] = qy
-                out[row, 2] = qz
-                out[row, 6] = d
-            cnt += 1
+        for k in range(link_cl[li], link_cl[li + 1]):
+            c0 = cl_center[k, 0]
+            c1 = cl_center[k, 1]
+            c2 = cl_center[k, 2]
+            x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
+            y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
+            z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
+            if _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k] > thr:
+                continue  # no sample of this cluster within the threshold
+            for m in range(cl_start[k], cl_start[k + 1]):
+                x, y, z = _xform(T, pts, m)
+                lb, _ = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+                if lb > thr:
+                    continue
+                found, d, qx, qy, qz, t = _exact(
+                    x, y, z, glo, ginv, gdims, 0, gst, gtr, gtd, V, F, fn, en, vn
+                )
+                if not found or d > thr:
+                    continue
+                if fill:
+                    row = offsets[q] + cnt
+                    dx = qx - x
+                    dy = qy - y
+                    dz = qz - z
+                    nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if nrm > 1e-7:
+                        sg = 1.0 if d >= 0.0 else -1.0
+                        out[row, 3] = sg * dx / nrm
+                        out[row, 4] = sg * dy / nrm
+                        out[row, 5] = sg * dz / nrm
+                    else:
+                        out[row, 3] = -fn[t, 0]
+                        out[row, 4] = -fn[t, 1]
+                        out[row, 5] = -fn[t, 2]
+                    out[row, 0] = qx
+                    out[row, 1] = qy
+                    out[row, 2] = qz
+                    out[row, 6] = d
+                cnt += 1
         if nf > 0 and l_has[li]:
             for f in range(nf):
                 f0 = feats[f, 0] - T[0, 3]
@@ -1259,6 +1452,7 @@ class _HandGeometry:
                 R[jk, k] = speed  # times |a_j| |v| at run time
             del c
         self.R = R
+        self.RT = np.ascontiguousarray(R.T)  # (K, J), the kernel's layout
         self.breakaway = np.asarray(hand.breakaway, dtype=np.bool_)
         self.fk_args = (
             np.asarray(hand._order, np.int64), np.asarray(hand._parent_idx, np.int64),
@@ -1578,7 +1772,6 @@ def close_hand(
     jd_ok = jdof >= 0
     jd_c = np.maximum(jdof, 0)
     absmv = np.abs(hg.jmult) * np.where(jd_ok, np.abs(vel[jd_c]), 0.0)
-    K = len(hg.cl_radius)
     oargs = og.args()
     largs = hg.link_index_args
     half = 0.5 * threshold
@@ -1592,32 +1785,22 @@ def close_hand(
     fval = np.zeros((B, J))
     frozen_q = np.full((B, J), np.nan)
     t_first = np.full(B, np.inf)
-    scratch = np.zeros((B, max(K, 1)))
 
-    def distances(idx, jv, link_on, w):
+    def distances(idx, jv, link_on):
+        """(len(idx), L) link distances at joint values ``jv`` (exact within the band)."""
         T_hl = hand.forward_kinematics_joints(jv)
-        nb = len(idx)
-        # the steps (tau) are discarded where nothing moves: skip the speed bounds
-        Vc = w @ hg.R if K and w.any() else np.zeros((nb, K))
-        Vlink = np.zeros((nb, L))
-        for li in range(L):
-            a, b_ = hg.link_cl[li], hg.link_cl[li + 1]
-            if b_ > a:
-                Vlink[:, li] = Vc[:, a:b_].max(axis=1)
-        out_d = np.empty((nb, L))
-        out_tau = np.empty((nb, L))
+        out_d = np.empty((len(idx), L))
         _distance_kernel(
-            T_oh[idx], T_hl, link_on, np.ascontiguousarray(Vc), Vlink,
+            T_oh[idx], T_hl, link_on,
             hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl, hg.spacing,
-            *oargs, og.features, *largs, half, scratch[:nb], out_d, out_tau,
+            *oargs, og.features, *largs, half, out_d,
         )  # fmt: skip
-        return out_d, out_tau
+        return out_d
 
     # ---- initial state: every link with geometry
     all_idx = np.arange(B)
     jv0 = hg.joint_values(q, frozen, fval)
-    w0 = (active[:, jd_c] & jd_ok & ~frozen) * absmv
-    d0, _ = distances(all_idx, jv0, np.broadcast_to(hg.has_mesh, (B, L)).copy(), w0)
+    d0 = distances(all_idx, jv0, np.broadcast_to(hg.has_mesh, (B, L)).copy())
     initial_contact = d0 <= threshold
     initial_collision = (d0 < -threshold).any(axis=1)
     t_first[initial_contact.any(axis=1)] = 0.0
@@ -1628,7 +1811,7 @@ def close_hand(
         _close_kernel(
             T_oh, q, q_start, active, reason, frozen, fval, frozen_q, t_first, n_iter,
             vel, target, jdof, hg.jmult, hg.joff, hg.jlo, hg.jhi, absmv, hg.U, hg.has_mesh,
-            hg.R, hg.link_group, hg.dof_group, hg.n_groups, hg.breakaway, int(max_steps),
+            hg.RT, hg.link_group, hg.dof_group, hg.n_groups, hg.breakaway, int(max_steps),
             threshold, *fk, hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
             hg.spacing, *oargs, og.features, *largs,
         )  # fmt: skip
@@ -1637,15 +1820,15 @@ def close_hand(
     # ---- final state, contacts
     jv_final = hg.joint_values(q, frozen, fval)
     T_hl = hand.forward_kinematics_joints(jv_final)
-    w_fin = np.zeros((B, J))
-    d_fin, _ = distances(all_idx, jv_final, np.broadcast_to(hg.has_mesh, (B, L)).copy(), w_fin)
+    d_fin = distances(all_idx, jv_final, np.broadcast_to(hg.has_mesh, (B, L)).copy())
     link_dist = d_fin
     pairs = np.argwhere(d_fin <= threshold).astype(np.int64)
     counts = np.zeros(len(pairs), np.int64)
     offsets = np.zeros(len(pairs), np.int64)
     dummy = np.zeros((1, 7))
     cargs = (
-        hg.pts, hg.link_pt, *oargs[:7], *oargs[7:], og.features, *largs, threshold,
+        hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl, *oargs, og.features, *largs,
+        threshold,
     )  # fmt: skip
     if len(pairs):
         _contact_kernel(pairs, T_oh, T_hl, *cargs, counts, offsets, dummy, False)
@@ -1779,14 +1962,11 @@ def _gap_index(hand, hg, T_oh, traj, k_first, gap, distances):
     k_near = k_first.copy()
     found = np.zeros(B, bool)
     L = hand.n_links
-    w = np.zeros((B, J))
     for k in range(int(k_first.max()) + 1):
         rows = np.nonzero(~found & (k <= k_first))[0]
         if len(rows) == 0:
             break
-        d, _ = distances(
-            rows, traj[rows, k], np.broadcast_to(hg.has_mesh, (len(rows), L)).copy(), w[rows]
-        )  # noqa: E501
+        d = distances(rows, traj[rows, k], np.broadcast_to(hg.has_mesh, (len(rows), L)).copy())
         hit = d.min(axis=1) <= gap
         k_near[rows[hit]] = k
         found[rows[hit]] = True
@@ -1794,13 +1974,17 @@ def _gap_index(hand, hg, T_oh, traj, k_first, gap, distances):
 
 
 def _split_contacts(Contacts, rows, links, starts):
+    """One :class:`Contacts` per grasp from the kernels' rows (already canonical: unit
+    normals, finite gaps), without re-validating each."""
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    P = rows[:, :3].copy()
+    N = rows[:, 3:6].copy()
+    Dst = rows[:, 6].copy()
+    lk = np.asarray(links, dtype=np.int64)
     out = []
     for b in range(len(starts) - 1):
-        s, e = starts[b], starts[b + 1]
-        if e == s:
-            out.append(Contacts.empty())
-        else:
-            out.append(Contacts(rows[s:e, :3], rows[s:e, 3:6], links[s:e], rows[s:e, 6]))
+        s, e = int(starts[b]), int(starts[b + 1])
+        out.append(Contacts._trusted(P[s:e], N[s:e], lk[s:e], Dst[s:e]))
     return out
 
 
@@ -1827,13 +2011,10 @@ def link_distances(hand, obj, T_object_hand, q, *, joint_values=None) -> np.ndar
         jv = np.asarray(joint_values, dtype=np.float64).reshape(B, hand.n_joints)
     T_hl = hand.forward_kinematics_joints(jv)
     L = hand.n_links
-    K = len(hg.cl_radius)
     out_d = np.empty((B, L))
-    out_tau = np.empty((B, L))
     _distance_kernel(
-        T_oh, T_hl, np.broadcast_to(hg.has_mesh, (B, L)).copy(), np.zeros((B, K)),
-        np.zeros((B, L)), hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
-        hg.spacing, *og.args(), og.features, *hg.link_index_args, 0.5 * CONTACT_THRESHOLD,
-        np.zeros((B, max(K, 1))), out_d, out_tau,
+        T_oh, T_hl, np.broadcast_to(hg.has_mesh, (B, L)).copy(),
+        hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
+        hg.spacing, *og.args(), og.features, *hg.link_index_args, 0.5 * CONTACT_THRESHOLD, out_d,
     )  # fmt: skip
     return out_d

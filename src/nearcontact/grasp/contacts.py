@@ -152,6 +152,23 @@ class Contacts:
 
     # -- construction helpers -------------------------------------------------
     @classmethod
+    def _trusted(cls, points, normals, link, distance) -> Contacts:
+        """Build without validation from arrays already in the canonical form: (n, 3)
+        float64 points, unit normals, (n,) int64 links, finite (n,) float64 gaps (the
+        closing kernels' output). Internal: user input goes through the constructor."""
+        self = object.__new__(cls)
+        for name, value in (
+            ("points", points),
+            ("normals", normals),
+            ("link", link),
+            ("distance", distance),
+        ):
+            value = np.ascontiguousarray(value)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        return self
+
+    @classmethod
     def empty(cls) -> Contacts:
         """A :class:`Contacts` with no contacts."""
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
