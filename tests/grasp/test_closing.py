@@ -258,3 +258,41 @@ def test_flat_pad_patch_keeps_its_extremes(pr2):
     e1 = epsilon(c1.points, c1.normals, center=obj.center_of_mass, torque_scale=1 / obj.max_radius)
     assert e.force_closure and e.value > 0
     assert not e1.force_closure
+
+
+@pytest.mark.parametrize("name", ["cube-m", "cylinder-s", "sphere-s"])
+def test_tsdf_lower_bound_valid_and_tighter_than_interpolant(name):
+    """The closing's TSDF bound (interpolant - eps, and the 8 corners' 1-Lipschitz cone
+    bounds) never exceeds the true signed distance (trimesh, brute force), and is on
+    average tighter than the interpolant alone."""
+    from numba import njit
+
+    from nearcontact.grasp.closing import _object_geometry, _tsdf_lb
+
+    obj = nc.prepare_object(name)
+    _, og = _object_geometry(obj)
+
+    @njit(cache=False)
+    def bounds(P, tv, to, tinv_h, eps):
+        lb = np.empty(P.shape[0])
+        s = np.empty(P.shape[0])
+        for i in range(P.shape[0]):
+            lb[i], s[i] = _tsdf_lb(P[i, 0], P[i, 1], P[i, 2], tv, to, tinv_h, eps)
+        return lb, s
+
+    rng = np.random.default_rng(3)
+    surf, _ = trimesh.sample.sample_surface(obj.mesh, 600, seed=4)
+    P = surf + rng.normal(scale=0.006, size=surf.shape)
+    # reference: closest point on every triangle (trimesh.triangles), minimum, signed
+    tri = obj.mesh.triangles
+    dist = np.empty(len(P))
+    for s in range(0, len(P), 50):
+        q = P[s : s + 50]
+        cp = trimesh.triangles.closest_point(
+            np.repeat(tri[None], len(q), axis=0).reshape(-1, 3, 3), np.repeat(q, len(tri), axis=0)
+        ).reshape(len(q), len(tri), 3)
+        dist[s : s + 50] = np.linalg.norm(cp - q[:, None], axis=2).min(axis=1)
+    true = np.where(obj.mesh.contains(P), -1.0, 1.0) * dist  # negative inside, as the TSDF
+    lb, s = bounds(P, og.tv, og.to, og.tinv_h, og.eps)
+    assert np.all(lb <= true + 1e-9)
+    assert np.mean(true - lb) < 0.8 * np.mean(true - (s - og.eps))

@@ -113,6 +113,7 @@ _MAX_STEPS, _CONTACT, _LIMIT, _STATIC = 0, 1, 2, 3
 SAMPLE_SPACING = 0.003  #: target spacing of the random link surface samples (m)
 EDGE_SPACING = 0.002  #: spacing of the samples along sharp edges (m)
 CLUSTER_SIZE = 8  #: link samples per bounding-sphere cluster
+GROUP_SIZE = 8  #: clusters per group of the best-first link distance search
 SHARP_ANGLE = math.radians(30.0)  #: dihedral angle above which an edge is sharp
 SHARP_DEFECT = 0.2  #: angle defect (rad) above which a vertex is a feature
 EXACT_CELL = 0.001  #: cell of the exact-distance grid (m), grown for large meshes
@@ -414,8 +415,33 @@ def _exact_or_bound(x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V,
     return min(lb, -band)
 
 
-#: _link_eval modes: every in-band point exact / lazily for a closing step / exact minimum
-_ALL, _STEP, _MIN = 0, 1, 2
+@njit(cache=True)
+def _features_near(
+    T, li, band, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV,
+    LF, lfn, len_, lvn,
+):  # fmt: skip
+    """Smallest exact distance of an object feature to link ``li`` (at pose ``T``) within
+    the band; inf when none is."""
+    dg = np.inf
+    if feats.shape[0] == 0 or not l_has[li]:
+        return dg
+    for f in range(feats.shape[0]):
+        # inverse of T: R^T, -R^T t
+        f0 = feats[f, 0] - T[0, 3]
+        f1 = feats[f, 1] - T[1, 3]
+        f2 = feats[f, 2] - T[2, 3]
+        x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
+        y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
+        z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
+        if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > band:
+            continue
+        found, d, _, _, _, _ = _exact(
+            x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
+            lst, ltr, ltd, LV, LF, lfn, len_, lvn,
+        )  # fmt: skip
+        if found and d < dg:
+            dg = d
+    return dg
 
 
 @njit(cache=True)
@@ -424,7 +450,7 @@ def _link_eval(
     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
     feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
-    half_thr, mode, scratch, pscr, flag, moved, t_skip,
+    half_thr, scratch, pscr, flag, moved, t_skip,
 ):  # fmt: skip
     """One link at pose ``T`` (3 x 4, object frame): (distance lower bound, safe step).
 
@@ -435,18 +461,15 @@ def _link_eval(
     whose bound allows a step >= ``t_skip`` keeps its decayed value unevaluated.
 
     Pass 1 bounds every cluster: by its centre's bound minus its radius, or (within the
-    band) by the minimum of its points' bounds, where a point that may be within the
-    band needs an exact distance. Those exact distances are computed for every such
-    point in mode ``_ALL``; lazily otherwise, cluster by cluster, in increasing order of
-    the bound: ``_STEP`` (closing) refines a cluster when it may touch (bound <=
-    ``2 half_thr``) or when its bound allows a smaller step than the refined clusters
-    do, so the step and the contact decision equal those of ``_ALL``; ``_MIN`` refines
-    until the smallest value is exact, so the returned distance equals ``_ALL``'s.
+    band) by the minimum of its points' bounds, marking the points that may be within
+    the band as pending an exact distance. Pass 2 refines clusters (exact distances of
+    their pending points) in increasing order of the step they allow: every cluster
+    that may touch (bound <= ``2 half_thr``) and then while a pending cluster's bound
+    allows a smaller step than the final clusters do. The step and the contact
+    decision are therefore those of computing every exact distance.
     """
-    nf = feats.shape[0]
     k0 = link_cl[li]
     k1 = link_cl[li + 1]
-    lazy = mode != _ALL
     dmin = np.inf
     far = band + spacing[li]
     for k in range(k0, k1):
@@ -481,15 +504,10 @@ def _link_eval(
                 lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
                 d = max(a, lb)
                 if a > band or lb > band:
-                    if lazy:
-                        pscr[m] = np.inf  # final: no exact distance needed
-                elif lazy:
+                    pscr[m] = np.inf  # final: no exact distance needed
+                else:
                     pscr[m] = s  # pending: exact distance when refined
                     flag[k] = 1
-                else:
-                    d = _exact_or_bound(
-                        x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
-                    )  # fmt: skip
                 if d < dk:
                     dk = d
         scratch[k] = dk
@@ -500,83 +518,59 @@ def _link_eval(
     # subtracted, which is as safe
     guard = dmin < band + spacing[li]
     sub = 0.0 if guard else spacing[li]
-    if lazy:
-        tau_ref = np.inf  # smallest step allowed by the clusters already final
-        d_ref = np.inf  # smallest final value
+    tau_ref = np.inf  # smallest step allowed by the clusters already final
+    for k in range(k0, k1):
+        if flag[k] == 0 and Vc[k] > 0.0:
+            tk = (scratch[k] - sub - half_thr) / Vc[k]
+            if tk < tau_ref:
+                tau_ref = tk
+    while True:
+        kb = -1
+        best = np.inf
         for k in range(k0, k1):
-            if flag[k] == 0:
-                if scratch[k] < d_ref:
-                    d_ref = scratch[k]
-                if Vc[k] > 0.0:
-                    tk = (scratch[k] - sub - half_thr) / Vc[k]
-                    if tk < tau_ref:
-                        tau_ref = tk
-        while True:
-            kb = -1
-            best = np.inf
-            for k in range(k0, k1):
-                if flag[k] != 1:
-                    continue
-                if mode == _MIN:
-                    key = scratch[k]
-                elif scratch[k] <= 2.0 * half_thr:
-                    key = -np.inf  # may touch: always refined
-                elif Vc[k] > 0.0:
-                    key = (scratch[k] - sub - half_thr) / Vc[k]
-                else:
-                    key = np.inf
-                if key < best or kb < 0:
-                    best = key
-                    kb = k
-            if kb < 0:
-                break
-            if mode == _MIN:
-                if best >= d_ref:
-                    break
-            elif best > -np.inf and best >= tau_ref:
-                break
-            dk = np.inf
-            for m in range(cl_start[kb], cl_start[kb + 1]):
-                x, y, z = _xform(T, pts, m)
-                a = _aabb_dist(x, y, z, alo, ahi)
-                lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
-                d = max(a, lb)
-                if pscr[m] != np.inf:
-                    d = _exact_or_bound(
-                        x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
-                    )  # fmt: skip
-                if d < dk:
-                    dk = d
-            scratch[kb] = dk
-            flag[kb] = 0
-            if dk < d_ref:
-                d_ref = dk
-            if Vc[kb] > 0.0:
-                tk = (dk - sub - half_thr) / Vc[kb]
-                if tk < tau_ref:
-                    tau_ref = tk
-        dmin = np.inf
-        for k in range(k0, k1):
-            if scratch[k] < dmin:
-                dmin = scratch[k]
-    dg = np.inf  # nearest object feature found within the band
-    if guard and nf > 0 and l_has[li]:
-        # inverse of T: R^T, -R^T t
-        for f in range(nf):
-            f0 = feats[f, 0] - T[0, 3]
-            f1 = feats[f, 1] - T[1, 3]
-            f2 = feats[f, 2] - T[2, 3]
-            x = T[0, 0] * f0 + T[1, 0] * f1 + T[2, 0] * f2
-            y = T[0, 1] * f0 + T[1, 1] * f1 + T[2, 1] * f2
-            z = T[0, 2] * f0 + T[1, 2] * f1 + T[2, 2] * f2
-            if _aabb_dist(x, y, z, l_alo[li], l_ahi[li]) > band:
+            if flag[k] != 1:
                 continue
-            found, d, _, _, _, _ = _exact(
-                x, y, z, l_glo[li], l_ginv[li], l_gdims[li], l_cbase[li],
-                lst, ltr, ltd, LV, LF, lfn, len_, lvn,
-            )  # fmt: skip
-            if found and d < dg:
-                dg = d
+            if scratch[k] <= 2.0 * half_thr:
+                key = -np.inf  # may touch: always refined
+            elif Vc[k] > 0.0:
+                key = (scratch[k] - sub - half_thr) / Vc[k]
+            else:
+                key = np.inf
+            if key < best or kb < 0:
+                best = key
+                kb = k
+        if kb < 0:
+            break
+        if best > -np.inf and best >= tau_ref:
+            break
+        dk = np.inf
+        for m in range(cl_start[kb], cl_start[kb + 1]):
+            x, y, z = _xform(T, pts, m)
+            a = _aabb_dist(x, y, z, alo, ahi)
+            lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+            d = max(a, lb)
+            if pscr[m] != np.inf:
+                d = _exact_or_bound(
+                    x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
+                )  # fmt: skip
+            if d < dk:
+                dk = d
+        scratch[kb] = dk
+        flag[kb] = 0
+        if Vc[kb] > 0.0:
+            tk = (dk - sub - half_thr) / Vc[kb]
+            if tk < tau_ref:
+                tau_ref = tk
+    dmin = np.inf
+    for k in range(k0, k1):
+        if scratch[k] < dmin:
+            dmin = scratch[k]
+    dg = np.inf  # nearest object feature found within the band
+    if guard:
+        dg = _features_near(
+            T, li, band, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr,
+            ltd, LV, LF, lfn, len_, lvn,
+        )  # fmt: skip
     tau = np.inf
     for k in range(k0, k1):
         v = Vc[k]
@@ -590,6 +584,108 @@ def _link_eval(
         if tk < tau:
             tau = tk
     return min(dmin, dg), tau
+
+
+@njit(cache=True)
+def _link_min(
+    T, li, pts, cl_start, cl_center, cl_radius, link_cl, gr_start, gr_center, gr_radius, link_gr,
+    spacing, alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
+    feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
+    gval, cval, cflag, pscr,
+):  # fmt: skip
+    """Distance of link ``li`` at pose ``T`` (3 x 4, object frame), by best-first search.
+
+    The same value as evaluating every sample (exact when within the band, the samples'
+    lower bound beyond; the object features checked when within band + spacing), but
+    groups of clusters and clusters are opened in increasing order of their bounds and
+    exact distances computed only until the smallest remaining bound is exact.
+    ``gval`` (G,), ``cval`` (K,), ``cflag`` (K,) int8 and ``pscr`` (P,) are scratch.
+    """
+    g0 = link_gr[li]
+    g1 = link_gr[li + 1]
+    for g in range(g0, g1):
+        c0 = gr_center[g, 0]
+        c1 = gr_center[g, 1]
+        c2 = gr_center[g, 2]
+        x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
+        y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
+        z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
+        gval[g] = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - gr_radius[g]
+    dmin = np.inf
+    while True:
+        # smallest unopened group, smallest opened cluster
+        gb = -1
+        gv = np.inf
+        for g in range(g0, g1):
+            if gval[g] < gv:
+                gv = gval[g]
+                gb = g
+        kb = -1
+        kv = np.inf
+        for g in range(g0, g1):
+            if gval[g] != np.inf:
+                continue  # unopened (opened groups are marked inf)
+            for k in range(gr_start[g], gr_start[g + 1]):
+                if cval[k] < kv:
+                    kv = cval[k]
+                    kb = k
+        if gb >= 0 and (kb < 0 or gv < kv):
+            # open group gb: bound its clusters (as _link_eval's first pass)
+            gval[gb] = np.inf
+            for k in range(gr_start[gb], gr_start[gb + 1]):
+                c0 = cl_center[k, 0]
+                c1 = cl_center[k, 1]
+                c2 = cl_center[k, 2]
+                x = T[0, 0] * c0 + T[0, 1] * c1 + T[0, 2] * c2 + T[0, 3]
+                y = T[1, 0] * c0 + T[1, 1] * c1 + T[1, 2] * c2 + T[1, 3]
+                z = T[2, 0] * c0 + T[2, 1] * c1 + T[2, 2] * c2 + T[2, 3]
+                lbc = _coarse_lb(x, y, z, alo, ahi, tv, to, tinv_h, eps) - cl_radius[k]
+                cflag[k] = 0
+                if lbc > band:
+                    cval[k] = lbc
+                    continue
+                dk = np.inf
+                for m in range(cl_start[k], cl_start[k + 1]):
+                    x, y, z = _xform(T, pts, m)
+                    a = _aabb_dist(x, y, z, alo, ahi)
+                    lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+                    d = max(a, lb)
+                    if a > band or lb > band:
+                        pscr[m] = np.inf
+                    else:
+                        pscr[m] = s
+                        cflag[k] = 1
+                    if d < dk:
+                        dk = d
+                cval[k] = dk
+            continue
+        if kb < 0:
+            break  # the link has no samples
+        if cflag[kb] == 1:
+            dk = np.inf  # refine: exact distances of the cluster's pending points
+            for m in range(cl_start[kb], cl_start[kb + 1]):
+                x, y, z = _xform(T, pts, m)
+                a = _aabb_dist(x, y, z, alo, ahi)
+                lb, s = _tsdf_lb(x, y, z, tv, to, tinv_h, eps)
+                d = max(a, lb)
+                if pscr[m] != np.inf:
+                    d = _exact_or_bound(
+                        x, y, z, s, lb, a, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn
+                    )  # fmt: skip
+                if d < dk:
+                    dk = d
+            cval[kb] = dk
+            cflag[kb] = 0
+            continue
+        dmin = kv  # the smallest bound is final: the link's distance
+        break
+    dg = np.inf
+    if dmin < band + spacing[li]:
+        dg = _features_near(
+            T, li, band, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr,
+            ltd, LV, LF, lfn, len_, lvn,
+        )  # fmt: skip
+    return min(dmin, dg)
 
 
 @njit(cache=True, inline="always")
@@ -606,10 +702,10 @@ def _pose_3x4(T_oh, b, T_hl, li, T):
 @njit(cache=True, parallel=True)
 def _distance_kernel(
     T_oh, T_hl, link_on,
-    pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+    pts, cl_start, cl_center, cl_radius, link_cl, gr_start, gr_center, gr_radius, link_gr, spacing,
     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
     feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF, lfn, len_, lvn,
-    half_thr, out_d,
+    out_d,
 ):  # fmt: skip
     """Per (grasp, link): the distance lower bound, exact within the band (inf where off)."""
     B = T_oh.shape[0]
@@ -617,23 +713,22 @@ def _distance_kernel(
     K = cl_radius.shape[0]
     for b in prange(B):
         T = np.empty((3, 4))
-        Vc = np.zeros(K)
-        scratch = np.empty(max(K, 1))
-        pscr = np.empty(pts.shape[0])
-        flag = np.zeros(max(K, 1), np.int8)
+        gval = np.empty(max(gr_radius.shape[0], 1))
+        cval = np.empty(max(K, 1))
+        cflag = np.zeros(max(K, 1), np.int8)
+        pscr = np.empty(max(pts.shape[0], 1))
         for li in range(L):
             out_d[b, li] = np.inf
             if not link_on[b, li]:
                 continue
             _pose_3x4(T_oh, b, T_hl[b], li, T)
-            d, _ = _link_eval(
-                T, li, Vc, 0.0,
-                pts, cl_start, cl_center, cl_radius, link_cl, spacing,
+            out_d[b, li] = _link_min(
+                T, li, pts, cl_start, cl_center, cl_radius, link_cl, gr_start, gr_center,
+                gr_radius, link_gr, spacing,
                 alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn, en, vn,
                 feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF,
-                lfn, len_, lvn, half_thr, _MIN, scratch, pscr, flag, Vc, -1.0,
+                lfn, len_, lvn, gval, cval, cflag, pscr,
             )  # fmt: skip
-            out_d[b, li] = d
 
 
 @njit(cache=True, inline="always")
@@ -782,7 +877,7 @@ def _close_kernel(
                     pts, cl_start, cl_center, cl_radius, link_cl, spacing,
                     alo, ahi, tv, to, tinv_h, eps, band, glo, ginv, gdims, gst, gtr, gtd, V, F, fn,
                     en, vn, feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst,
-                    ltr, ltd, LV, LF, lfn, len_, lvn, half, _STEP, scr, pscr, flag, moved, t_skip,
+                    ltr, ltd, LV, LF, lfn, len_, lvn, half, scr, pscr, flag, moved, t_skip,
                 )  # fmt: skip
                 dl[li] = d
                 taul[li] = tau
@@ -1421,6 +1516,28 @@ class _HandGeometry:
         self.spacing = spacing
         self.has_mesh = has_mesh
         K = len(self.cl_radius)
+        # ---- groups of GROUP_SIZE consecutive (Morton-ordered) clusters of one link,
+        # bounded by a sphere holding the clusters' spheres (best-first distance search)
+        gr_start, gr_center, gr_radius, link_gr = [0], [], [], [0]
+        for li in range(L):
+            for g0 in range(int(self.link_cl[li]), int(self.link_cl[li + 1]), GROUP_SIZE):
+                g1 = min(g0 + GROUP_SIZE, int(self.link_cl[li + 1]))
+                cc = self.cl_center[g0:g1]
+                ctr = 0.5 * (cc.min(axis=0) + cc.max(axis=0))
+                gr_center.append(ctr)
+                gr_radius.append(
+                    float((np.linalg.norm(cc - ctr, axis=1) + self.cl_radius[g0:g1]).max())
+                )
+                gr_start.append(g1)
+            link_gr.append(len(gr_center))
+        self.gr_start = np.asarray(gr_start, np.int64)
+        self.gr_center = np.ascontiguousarray(np.asarray(gr_center).reshape(-1, 3))
+        self.gr_radius = np.asarray(gr_radius, np.float64)
+        self.link_gr = np.asarray(link_gr, np.int64)
+        self.search_args = (
+            self.pts, self.cl_start, self.cl_center, self.cl_radius, self.link_cl,
+            self.gr_start, self.gr_center, self.gr_radius, self.link_gr, self.spacing,
+        )  # fmt: skip
         # ---- speed bounds R[j, k]: metres per unit joint velocity, times |multiplier|
         # chain length bound from a joint's child frame down to link li
         R = np.zeros((J, K))
@@ -1774,7 +1891,6 @@ def close_hand(
     absmv = np.abs(hg.jmult) * np.where(jd_ok, np.abs(vel[jd_c]), 0.0)
     oargs = og.args()
     largs = hg.link_index_args
-    half = 0.5 * threshold
 
     active = np.broadcast_to((vel != 0), (B, D)).copy()
     reason = np.where(active, _MAX_STEPS, _STATIC).astype(np.int8)
@@ -1791,10 +1907,8 @@ def close_hand(
         T_hl = hand.forward_kinematics_joints(jv)
         out_d = np.empty((len(idx), L))
         _distance_kernel(
-            T_oh[idx], T_hl, link_on,
-            hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl, hg.spacing,
-            *oargs, og.features, *largs, half, out_d,
-        )  # fmt: skip
+            T_oh[idx], T_hl, link_on, *hg.search_args, *oargs, og.features, *largs, out_d
+        )
         return out_d
 
     # ---- initial state: every link with geometry
@@ -2013,8 +2127,7 @@ def link_distances(hand, obj, T_object_hand, q, *, joint_values=None) -> np.ndar
     L = hand.n_links
     out_d = np.empty((B, L))
     _distance_kernel(
-        T_oh, T_hl, np.broadcast_to(hg.has_mesh, (B, L)).copy(),
-        hg.pts, hg.cl_start, hg.cl_center, hg.cl_radius, hg.link_cl,
-        hg.spacing, *og.args(), og.features, *hg.link_index_args, 0.5 * CONTACT_THRESHOLD, out_d,
+        T_oh, T_hl, np.broadcast_to(hg.has_mesh, (B, L)).copy(), *hg.search_args, *og.args(),
+        og.features, *hg.link_index_args, out_d,
     )  # fmt: skip
     return out_d
