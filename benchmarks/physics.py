@@ -4,10 +4,12 @@ Sections:
 
 * ``trial`` -- one full 15 s shake trial (close, lift 10 cm, +-0.5 rad at 0.5 Hz about the
   approach axis) of the BarrettHand on ``cylinder-m`` (the centred nominal grasp of the
-  paper set, a successful hold: the trial runs to the end), at timestep 2 ms (the default)
-  and 4 ms. Method: one untimed warm-up (scene compile, numba FK), then ``repeat`` timed
-  trials; median wall seconds per trial (scene building excluded, reported apart), the
-  spread, physics steps per second. Target: <= 1 s per trial.
+  paper set, a successful hold: the trial runs to the end), at timestep 4 ms (the default)
+  and 2 ms (the earlier default). Method: one untimed warm-up (scene compile, numba FK),
+  then ``repeat`` timed trials; median wall seconds per trial (scene building excluded,
+  reported apart) and median CPU seconds of the whole call (``time.process_time``: the
+  honest figure on a shared machine), the spread, physics steps per second. Target:
+  <= 1 s per trial.
 * ``grasp_set`` -- an estimate for the paper's 572-grasp set with 2 workers: a seeded
   subset of the 588-grasp Barrett set (every ``stride``-th grasp, all 7 objects) is run
   through a 2-process pool, timed end to end (scene building included, trials stop early
@@ -55,11 +57,13 @@ def bench_trial(repeat: int, duration: float) -> dict:
     hand = nearcontact.load_hand("barrett")
     mesh, T = _nominal_grasp(hand, "cylinder-m")
     out = {}
-    for dt in (0.002, 0.004):
+    for dt in (0.004, 0.002):
         shake_test(hand, mesh, T, duration=duration, timestep=dt)  # warm-up
-        walls, builds, steps, results = [], [], [], []
+        walls, builds, steps, results, cpus = [], [], [], [], []
         for _ in range(repeat):
+            c0 = time.process_time()
             r = shake_test(hand, mesh, T, duration=duration, timestep=dt, record_hz=0)
+            cpus.append(time.process_time() - c0)
             walls.append(r.wall_time)
             builds.append(r.build_time)
             steps.append(r.n_steps)
@@ -70,6 +74,8 @@ def bench_trial(repeat: int, duration: float) -> dict:
             "seconds_per_trial_median": med,
             "seconds_per_trial_min": walls_sorted[0],
             "seconds_per_trial_max": walls_sorted[-1],
+            "cpu_seconds_per_trial_median": sorted(cpus)[len(cpus) // 2],
+            "default": dt == 0.004,
             "build_seconds_median": sorted(builds)[len(builds) // 2],
             "steps": steps[0],
             "simulated_seconds": results[0].sim_time,

@@ -47,23 +47,3 @@ def test_reproduce_tiny_end_to_end(tmp_path, capsys):
         )
         == 0
     )
-
-
-def test_target_config_physics_switch():
-    """``--physics`` turns the shake-test label on for the Table I target set only."""
-    from nearcontact.data.config import load_config
-    from nearcontact.reproduce import target_config
-
-    cfg = load_config("quick")
-    assert any(h["name"] == "barrett" for h in cfg["hands"])
-    plain = target_config(cfg)
-    assert plain["physics"] == {"enabled": False} and cfg["physics"] == {"enabled": False}
-    phys = target_config(cfg, physics=True)
-    assert phys["physics"]["enabled"] is True and phys["physics"]["duration"] == 15.0
-    assert [h["name"] for h in phys["hands"]] == ["barrett"]
-    assert phys["seed"] == plain["seed"] != cfg["seed"]
-    # only the label switch differs from the default target set
-    assert {k: v for k, v in phys.items() if k != "physics"} == {
-        k: v for k, v in plain.items() if k != "physics"
-    }
-    assert target_config(load_config("tiny"), physics=True) is None  # PR2 only

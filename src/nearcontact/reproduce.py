@@ -35,6 +35,9 @@ PRESET_EPOCHS = {"tiny": 3, "quick": 15, "paper": 150}
 PRESET_TABLE1_EPOCHS = {"tiny": 2, "quick": 7, "paper": 150}
 #: nominal grasps per object of the Table I target set (default: the preset's own)
 PRESET_TARGET_GRASPS = {"quick": 2}
+#: the physics Table I target set per preset: (objects of the paper set, grasps per object);
+#: presets not listed use every paper object and the whole set (84 grasps per object)
+PRESET_PHYSICS_TARGET = {"quick": (("box-m", "cylinder-m", "cone-m", "ellipsoid-m"), 42)}
 #: augmentation copies per target grasp for GQ Model 3 (paper: 572 -> 7,056, about 12)
 PRESET_AUGMENT = {"tiny": 2, "quick": 2, "paper": 12}
 
@@ -62,12 +65,17 @@ class FeatureRecomputer:
 
 
 def target_config(cfg: dict, hand: str = "barrett", *, physics: bool = False) -> dict | None:
-    """The Table I target set: the preset restricted to ``hand``, grasps from another seed.
+    """The Table I target set: the preset restricted to ``hand``.
 
-    ``physics=True`` turns the shake-test label on (``physics.enabled = True``, keeping
-    the preset's physics settings if it has them, else the defaults of
-    :data:`nearcontact.data.config.PHYSICS_SCHEMA`); the result is re-validated.
-    ``None`` when the preset has no such hand.
+    ``physics=False``: the preset's objects, nominal grasps drawn with another seed
+    (``eps_mean > 0.002`` labels). ``physics=True``: the paper's real-world protocol --
+    the IV-B.2 grasp set (``grasps.source: paper_set``; 12 translations x 7
+    orientations of the open hand per object) on the paper's objects, each grasp one
+    sample (no noise variations: one variation with zero pose noise), labelled by the
+    shake test (``physics.enabled``, keeping the preset's physics settings if it has
+    them, else the defaults of :data:`nearcontact.data.config.PHYSICS_SCHEMA`);
+    :data:`PRESET_PHYSICS_TARGET` cuts it for the small presets. The result is
+    re-validated. ``None`` when the preset has no such hand.
     """
     hands = [h for h in cfg["hands"] if h["name"] == hand]
     if not hands:
@@ -76,14 +84,31 @@ def target_config(cfg: dict, hand: str = "barrett", *, physics: bool = False) ->
     out["hands"] = hands
     out["seed"] = int(cfg["seed"]) + 1_000_003
     out["name"] = f"{cfg.get('name', 'dataset')}-target-{hand}"
-    if cfg.get("name") in PRESET_TARGET_GRASPS:
-        out["grasps"]["per_object"] = PRESET_TARGET_GRASPS[cfg["name"]]
-    if physics:
-        from .data.config import validate_config
+    if not physics:
+        if cfg.get("name") in PRESET_TARGET_GRASPS:
+            out["grasps"]["per_object"] = PRESET_TARGET_GRASPS[cfg["name"]]
+        return out
+    from .data.config import validate_config
+    from .grasp.paper_grasps import PAPER_OBJECTS, paper_set_size
 
-        out["physics"] = dict(out.get("physics") or {}, enabled=True)
-        out = validate_config(out)
-    return out
+    objects, per_object = PRESET_PHYSICS_TARGET.get(
+        cfg.get("name"), (PAPER_OBJECTS, paper_set_size())
+    )
+    out["objects"] = [{"name": o} for o in objects]
+    out["grasps"] = dict(out["grasps"], source="paper_set", per_object=int(per_object))
+    out["noise"] = {
+        "n_translations": 1,
+        "n_orientations": 1,
+        "n_joint": 0,
+        "sigma_rpy": 0.0,
+        "translation_sigma_fraction": 0.0,
+        "joint_noise": False,
+    }
+    for h in out["hands"]:
+        h.pop("noise", None)
+    out["shard"] = dict(out["shard"], grasps=min(int(per_object), 12))
+    out["physics"] = dict(out.get("physics") or {}, enabled=True)
+    return validate_config(out)
 
 
 def reproduce(

@@ -91,11 +91,11 @@ def test_uniform_height_and_translation_grid(cube_set, barrett):
     # the hand clears the table: palm radius 0.045 + the rolls' finger drop
     h = cube_set.metadata["heights"]["cube-l"]
     assert h >= 0.045
-    # nominal poses without a shift form the 3 x 4 grid (lateral 15 mm, depth 10 mm)
+    # nominal poses without a shift form the 3 x 4 grid (lateral 5 mm, depth 10 mm)
     nom = [i for i, o in enumerate(cube_set.orientation) if o == "nominal"]
     P = T[nom, :3, 3] + cube_set.backoff[nom, None] * T[nom, :3, 2]  # undo the shift
     grid = P.reshape(3, 4, 3)
-    np.testing.assert_allclose(np.diff(grid[:, :, 1], axis=0), 0.015, atol=1e-12)
+    np.testing.assert_allclose(np.diff(grid[:, :, 1], axis=0), 0.005, atol=1e-12)
     np.testing.assert_allclose(np.diff(grid[:, :, 0], axis=1), 0.010, atol=1e-12)
 
 
@@ -151,3 +151,67 @@ def test_full_paper_set_has_588_grasps(barrett):
     from collections import Counter
 
     assert Counter(gs.shape_class) == {"cubes": 168, "cylinders": 168, "cones": 168, "ellipses": 84}
+
+
+def test_table_gap_matches_transformed_meshes(barrett):
+    """``table_gap`` against trimesh: each link mesh moved to the object frame, its bounds."""
+    from nearcontact.conventions import rpy_to_matrix
+    from nearcontact.grasp.paper_grasps import table_gap
+
+    rng = np.random.default_rng(3)
+    B = 5
+    T = np.tile(np.eye(4), (B, 1, 1))
+    T[:, :3, :3] = rpy_to_matrix(rng.uniform(-np.pi, np.pi, (B, 3)))
+    T[:, :3, 3] = rng.uniform(-0.1, 0.1, (B, 3))
+    lo, hi = barrett.dof_limits[:, 0], barrett.dof_limits[:, 1]
+    q = lo + rng.uniform(0, 1, (B, barrett.n_dof)) * (hi - lo)
+    got = table_gap(barrett, T, q, table_z=-0.02)
+    fk = barrett.forward_kinematics(q)
+    for b in range(B):
+        want = min(
+            lk.mesh.copy().apply_transform(T[b] @ fk[b, i]).bounds[0, 2]
+            for i, lk in enumerate(barrett.links)
+            if lk.mesh is not None
+        )
+        assert got[b] == pytest.approx(want + 0.02, abs=1e-12)
+
+
+def test_paper_subset_is_even_and_deterministic():
+    from nearcontact.grasp.paper_grasps import paper_set_size, paper_subset
+
+    assert paper_set_size() == 84
+    np.testing.assert_array_equal(paper_subset(84, 84), np.arange(84))
+    sub = paper_subset(84, 21)
+    np.testing.assert_array_equal(sub, np.arange(0, 84, 4))
+    odd = paper_subset(84, 10)
+    assert len(np.unique(odd)) == 10 and odd[0] == 0 and odd[-1] < 84
+    assert len(set((odd % 7).tolist())) >= 5  # spread over the orientations too
+    with pytest.raises(ConfigurationError, match="cannot take 85"):
+        paper_subset(84, 85)
+
+
+def test_paper_set_grasps_close_on_the_object(barrett):
+    """Regression (open fingers straight): the pre-grasps of the paper objects enclose
+    them, so the kinematic closing touches every object with fingers on both sides."""
+    from nearcontact.grasp.closing import close_hand
+
+    for name in ("box-m", "cylinder-s", "ellipsoid-m"):
+        assert name in PAPER_OBJECTS
+        obj = nearcontact.prepare_object(name, hand_span=barrett.span)
+        gs = paper_grasp_set(barrett, {name: obj.mesh}, orientations=[("nominal", None, 0.0)])
+        res = close_hand(barrett, obj, gs.T_object_hand, gs.q0, record_trajectory=False)
+        links = [set(np.asarray(c.link).tolist()) for c in res.contacts]
+        f3 = barrett.link_index("f3_distal"), barrett.link_index("f3_proximal")
+        both = [len(s) >= 2 and bool(s & set(f3)) for s in links]
+        assert sum(both) >= 9, (name, links)  # of the 12 translations
+
+
+def test_narrow_side_approach(barrett):
+    """A box wider along y than x is approached along -y, across its 4 cm side."""
+    gs = paper_grasp_set(barrett, ["box-m"], orientations=[("nominal", None, 0.0)])
+    assert gs.metadata["approach_azimuth"]["box-m"] == pytest.approx(np.pi / 2)
+    assert gs.T_object_hand[:, :3, 2] == pytest.approx(np.tile([0.0, -1.0, 0.0], (12, 1)))
+    opp = gs.T_object_hand[:, :3, :3] @ np.asarray(gs.metadata["opposition_axis_hand"])
+    assert np.abs(opp[:, 0]) == pytest.approx(np.ones(12))  # fingers close along x
+    off = paper_grasp_set(barrett, ["box-m"], orientations=[("n", None, 0.0)], narrow_side=False)
+    assert off.T_object_hand[:, :3, 2] == pytest.approx(np.tile([-1.0, 0.0, 0.0], (12, 1)))

@@ -77,3 +77,49 @@ def test_nominal_grasps_touch_the_object():
     loose = nc.nominal_grasps(hand, obj, 6, 1, min_contact_links=0)
     res0 = nc.close_hand(hand, obj, loose.T_object_hand, loose.q0, record_trajectory=False)
     assert sum(len(c) == 0 for c in res0.contacts) >= 1  # without the filter some miss
+
+
+def _lowest_link_point(hand, T_object_hand, q):
+    """Brute force: the lowest object-frame z of every link's vertices and surface samples."""
+    T_hl = hand.forward_kinematics(np.asarray(q)[None])[0]
+    low = np.inf
+    for li, lk in enumerate(hand.links):
+        if lk.mesh is None or not len(lk.mesh.vertices):
+            continue
+        s, _ = trimesh.sample.sample_surface(lk.mesh, 200, seed=li)
+        p = transform_points(T_object_hand @ T_hl[li], np.concatenate([lk.mesh.vertices, s]))
+        low = min(low, float(p[:, 2].min()))
+    return low
+
+
+def test_table_aware_grasps_clear_the_table_open_and_closed():
+    """With ``table_z`` no open hand comes within the clearance of the table and no
+    closing (kinematic, where it stops) passes below it; without it some do."""
+    from nearcontact.grasp.closing import close_hand
+
+    hand = nc.load_hand("pr2")
+    obj = nc.prepare_object("cylinder-s", hand_span=hand.span)
+    table_z = float(obj.mesh.vertices[:, 2].min())
+    kw = dict(approaches=("top", "side", "bottom"))
+    free = nominal_grasps(hand, obj, 12, 5, table_z=table_z, table_clearance=0.005, **kw)
+    assert len(free) == 12 and set(free.approach) <= {"top", "side", "bottom"}
+    closed = close_hand(hand, obj, free.T_object_hand, free.q0, record_trajectory=False)
+    for i in range(len(free)):
+        assert _lowest_link_point(hand, free.T_object_hand[i], free.q0[i]) >= table_z + 0.005 - 1e-9
+        assert _lowest_link_point(hand, free.T_object_hand[i], closed.q[i]) >= table_z - 1e-9
+    plain = nominal_grasps(hand, obj, 12, 5, **kw)
+    lows = [
+        _lowest_link_point(hand, T, q) for T, q in zip(plain.T_object_hand, plain.q0, strict=True)
+    ]
+    assert min(lows) < table_z  # bottom approaches start inside the table without it
+
+
+def test_table_z_none_keeps_the_draws_and_bad_table_args_raise(obj):
+    hand = nc.load_hand("barrett")
+    a = nominal_grasps(hand, obj, 3, 11)
+    b = nominal_grasps(hand, obj, 3, 11, table_z=None, table_clearance=0.02)
+    np.testing.assert_array_equal(a.T_object_hand, b.T_object_hand)
+    with pytest.raises(GraspError, match="table_z"):
+        nominal_grasps(hand, obj, 1, 0, table_z=float("nan"))
+    with pytest.raises(GraspError, match="table_clearance"):
+        nominal_grasps(hand, obj, 1, 0, table_z=0.0, table_clearance=-0.001)

@@ -12,6 +12,7 @@ from nearcontact.learn.datasets import make_synthetic_table  # noqa: E402
 from nearcontact.learn.evaluate import (  # noqa: E402
     PAPER_TABLE1,
     PAPER_TABLE2,
+    TABLE1_CLASS,
     augment_table,
     cross_validate,
     plot_class_accuracy,
@@ -89,13 +90,14 @@ def test_table1_layout_and_eps_baseline(cv_results, small_table):
     }
     md, data = table1(res)
     rows = data["rows"]
-    classes = sorted(set(small_table["object_class"]))
+    row_of = np.array([TABLE1_CLASS.get(str(c), str(c)) for c in small_table["object_class"]])
+    classes = sorted(set(row_of))
     assert set(rows) == {*classes, "all"}
     success = small_table["eps_mean"] > 0.002
     assert rows["all"]["successes"] == success.sum()
     assert sum(rows[c]["successes"] + rows[c]["failures"] for c in classes) == len(success)
     for c in classes:  # brute-force accuracy of the eps > 0.002 baseline
-        sel = small_table["object_class"] == c
+        sel = row_of == c
         assert rows[c]["eps"] == pytest.approx(
             np.mean((small_table["eps"][sel] > 0.002) == success[sel])
         )
@@ -167,3 +169,21 @@ def test_plots_written(cv_results, tmp_path):
     p3 = plot_training_curves({"sdf": cv_results["sdf"].histories}, tmp_path / "c.png")
     for p in (p1, p2, p3):
         assert p.read_bytes()[:8] == PNG
+
+
+def test_table1_folds_boxes_into_cubes_and_spheres_into_ellipsoids(cv_results):
+    """Table I has no box or sphere row: their grasps count as cubes and ellipsoids."""
+    import dataclasses
+
+    r = cv_results["sdf"]
+    n = len(r.fold)
+    cls = np.array(["box", "cube", "sphere", "ellipsoid", "cone"] * (n // 5 + 1))[:n]
+    folded = dataclasses.replace(r, object_class=cls)
+    _, data = table1({"sdf": {"gq1": folded}})
+    rows = data["rows"]
+    assert set(rows) == {"cube", "ellipsoid", "cone", "all"}
+    success = np.asarray(r.truth["success"], bool)
+    sel = np.isin(cls, ["box", "cube"])
+    assert rows["cube"]["successes"] + rows["cube"]["failures"] == sel.sum()
+    assert rows["cube"]["successes"] == success[sel].sum()
+    assert rows["cube"]["paper"] == PAPER_TABLE1["cube"]

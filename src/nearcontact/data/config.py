@@ -32,6 +32,8 @@ SAMPLE_MODES = ("per_family", "per_variation")
 CONVENTIONS = ("graspit", "dexnet")
 NORMS = ("L1", "Linf")
 APPROACHES = ("top", "side", "bottom", "random")
+#: ``grasps.source``: sampled nominal grasps, or the paper's IV-B.2 set (``paper_grasp_set``)
+GRASP_SOURCES = ("nominal", "paper_set")
 COMPRESSIONS = ("gzip", "lzf", "none")
 
 # ----------------------------------------------------------------------------- schema
@@ -104,7 +106,7 @@ PHYSICS_SCHEMA = {
         "frequency": _num("float", 0.5, 0.0),
         "shake_axis": {"type": "str", "default": "approach", "choices": SHAKE_AXES},
         "density": _num("float", 400.0, 0.0, excl_lo=True),
-        "timestep": _num("float", 0.002, 0.0, 0.01, excl_lo=True),
+        "timestep": _num("float", 0.004, 0.0, 0.01, excl_lo=True),
         "grip_force": _num("float", 15.0, 0.0, excl_lo=True),
         "hold_tolerance": _num("float", 0.02, 0.0, excl_lo=True),
         "max_close_time": _num("float", 4.0, 0.0, excl_lo=True),
@@ -132,6 +134,8 @@ SCHEMA = {
                     "default": ["top", "side"],
                 },
                 "standoff": _num("float", 0.005, 0.0),
+                # "nominal" normalises away (see _check_semantics): existing hashes hold
+                "source": {"type": "str", "default": "nominal", "choices": GRASP_SOURCES},
             },
         },
         "noise": NOISE_SCHEMA,
@@ -351,6 +355,18 @@ def _check_semantics(cfg: dict, base: Path | None, problems: list[str]) -> None:
         problems.append("features: enable at least one of sdf, wedge")
     if feats["orientation"] is True and not (feats["sdf"] or feats["wedge"]):
         problems.append("features.orientation: needs sdf or wedge")
+    grasps = cfg["grasps"]
+    if grasps.get("source") == "nominal":
+        del grasps["source"]  # the default: configs (and hashes) of earlier versions hold
+    elif grasps.get("source") == "paper_set":
+        from ..grasp.paper_grasps import paper_set_size
+
+        n_set = paper_set_size()
+        if grasps["per_object"] > n_set:
+            problems.append(
+                f"grasps.per_object: the paper grasp set has {n_set} grasps per object "
+                f"(12 translations x {n_set // 12} orientations), got {grasps['per_object']}"
+            )
     phys = cfg["physics"]
     if not isinstance(phys, dict) or not isinstance(phys.get("enabled", False), bool):
         problems.append("physics: expected a mapping with 'enabled: true|false'")

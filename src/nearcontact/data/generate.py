@@ -24,7 +24,9 @@ Per nominal grasp (see ``docs/datasets.md``):
    settings from the ``physics`` block) and stored as ``success`` (bool) and
    ``shake_reason`` (str). It draws nothing from the grasp's random stream (its optional
    pose noise is seeded per sample from ``physics/<hand>/<object>/<grasp>/<variation>``),
-   so every other column is the same as with physics disabled.
+   so with ``grasps.source: paper_set`` every other column is the same as with physics
+   disabled; sampled nominal grasps are table-aware when physics is on (:func:`_nominal`),
+   so they differ from the physics-disabled ones.
 
 Resume, refusal of foreign directories, locking and full-disk handling are in
 :func:`generate_dataset`.
@@ -365,12 +367,36 @@ def shake_labels(cfg: dict, hand, obj, key: str, T, q0, variation) -> dict:
 
 
 def _nominal(cfg: dict, hand, obj, hcfg: dict, ocfg: dict):
+    """The object's nominal grasps (``.T_object_hand (n, 4, 4)``, ``.q0 (n, n_dof)``).
+
+    ``grasps.source`` ``"nominal"`` (default): :func:`~nearcontact.grasp.sampling.nominal_grasps`
+    from the ``nominal/<hand>/<object>`` stream; with ``physics.enabled`` they are
+    table-aware (``table_z`` = the object's lowest vertex, where the shake test's table
+    is). ``"paper_set"``: ``grasps.per_object`` grasps of the IV-B.2 set
+    (:func:`~nearcontact.grasp.paper_grasps.paper_grasp_set`, side approach, open hand;
+    table-aware by construction), spread over the set by
+    :func:`~nearcontact.grasp.paper_grasps.paper_subset`; it draws no random numbers.
+    """
+    g = cfg["grasps"]
+    if g.get("source", "nominal") == "paper_set":
+        from ..grasp.paper_grasps import paper_grasp_set, paper_subset
+
+        gs = paper_grasp_set(hand, {ocfg["name"]: obj.mesh})
+        return gs.subset(paper_subset(len(gs), g["per_object"]))
     from ..grasp.sampling import nominal_grasps
 
     rng = seeded_rng(cfg["seed"], f"nominal/{hcfg['name']}/{ocfg['name']}")
-    g = cfg["grasps"]
+    kw = {}
+    if cfg["physics"].get("enabled"):  # only then: physics-off datasets keep their bytes
+        kw["table_z"] = float(np.asarray(obj.mesh.vertices)[:, 2].min())
     return nominal_grasps(
-        hand, obj, g["per_object"], rng, approaches=tuple(g["approaches"]), standoff=g["standoff"]
+        hand,
+        obj,
+        g["per_object"],
+        rng,
+        approaches=tuple(g["approaches"]),
+        standoff=g["standoff"],
+        **kw,
     )
 
 

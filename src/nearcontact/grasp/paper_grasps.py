@@ -9,9 +9,14 @@ grasp-object variations were discarded due to symmetries or missing data capture
 How 12 x 7 = 84 maps here
 -------------------------
 * **12 translations** -- a 3 x 4 grid in the horizontal plane at one height: 3 *lateral*
-  offsets ``(-1, 0, +1) x lateral_step`` (horizontal, perpendicular to the approach) times
-  4 *depth* offsets ``(0, 1, 2, 3) x depth_step`` backwards along the approach from the
-  nearest collision-free palm position.
+  offsets ``(-1, 0, +1) x lateral_step`` (5 mm; horizontal, perpendicular to the
+  approach, i.e. along the finger-opposition axis) times 4 *depth* offsets
+  ``(0, 1, 2, 3) x depth_step`` (10 mm) backwards along the approach from the nearest
+  collision-free palm position. The lateral step is small because a lateral offset moves
+  the object toward one finger: the open BarrettHand's fingers are 60 mm (tips) to 75 mm
+  (bases) apart, so a 15 mm offset leaves no room for any object over ~3 cm wide, and the
+  pose is then backed off until the fingertips clear the object -- the fingers close on
+  air.
 * **7 orientations** -- the nominal one plus the six variations, each applied at the
   translated pose:
 
@@ -35,9 +40,10 @@ Approach and placement
 ----------------------
 The object stands on the table (object frame upright, lowest point on the table top). With
 ``approach="side"`` (default; the paper's Fig. 3 shows the WAM grasping objects standing on
-the table from the side) the hand approaches horizontally along the object's ``-x`` with
-its finger-opposition axis horizontal (the fingers close around the upright object in a
-horizontal plane); the uniform height of the palm centre above the table is the object's
+the table from the side) the hand approaches horizontally along the object's ``-x`` (along
+``-y`` when the object is wider along ``y`` than along ``x``: the fingers close across
+its narrow side, ``narrow_side=True``) with its finger-opposition axis horizontal (the
+fingers close around the upright object in a horizontal plane); the uniform height of the palm centre above the table is the object's
 centre of mass height, raised where needed so that no variation's open hand comes closer
 than ``table_clearance`` to the table (the BarrettHand's palm has a 45 mm radius). With
 ``approach="top"`` the hand comes down along ``-z`` and the uniform height is the palm
@@ -57,8 +63,20 @@ records the signed shift, positive = away from the object; ``collision_free`` is
 where that did not suffice and the pose is kept as translated). This stands in for the
 arm's planner bringing the open hand to a reachable pre-grasp. The nominal palm position
 is the nearest collision-free one found moving back from touching the object's extreme
-point (for the BarrettHand the open hand often fits *around* a 6 cm object, whose
-fingertips are bent 40 degrees inward).
+point.
+
+Objects
+-------
+An object the open hand cannot enclose gets a pre-grasp with the fingertips in front of
+it, and a closing on air. The BarrettHand opens with straight fingers 5 degrees inward
+(60 mm between the fingertips, 75 mm at the finger bases) and its 90 mm palm puts the palm
+centre at least 59 mm above the table (the rolled variations), so :data:`PAPER_OBJECTS`
+are the shapes of our library that fit between the open fingers across their narrow
+side and stand tall enough for the fingers: the 6 cm cube and the 4 x 6 x 9 cm box
+(cubes), both cylinders up to 6 cm, the small and medium cones and the medium ellipsoid.
+Shaken with the default shake test (``physics.shake_test``) this set gives successes and
+failures for cubes, cylinders and ellipses; cones, squeezed above their centre of mass,
+are pushed out downward and fail (the paper's cones: 17 of 169 held).
 """
 
 from __future__ import annotations
@@ -75,11 +93,17 @@ __all__ = [
     "PAPER_ORIENTATIONS",
     "GraspSet",
     "paper_grasp_set",
+    "paper_set_size",
+    "paper_subset",
     "table_class",
+    "table_gap",
 ]
 
-#: The paper's 7 objects (2 cubes, 2 cylinders, 2 cones, 1 sphere) from our shape library.
-PAPER_OBJECTS = ("cube-m", "cube-l", "cylinder-m", "cylinder-l", "cone-m", "cone-l", "sphere-l")
+#: The paper's 7 objects (2 cubes, 2 cylinders, 2 cones, 1 sphere) from our shape library,
+#: sized for the BarrettHand's open aperture (module docstring, "Objects"): the cube row
+#: gets the 6 cm cube and the 4 x 6 x 9 cm box, the sphere's place the 6 x 7 x 10 cm
+#: ellipsoid (Table I's "ellipses" row).
+PAPER_OBJECTS = ("cube-m", "box-m", "cylinder-s", "cylinder-m", "cone-s", "cone-m", "ellipsoid-m")
 
 #: (label, kind, angle in rad) of the 7 orientations; kind in {None, "roll", "yaw", "orbit"}.
 PAPER_ORIENTATIONS = (
@@ -93,6 +117,25 @@ PAPER_ORIENTATIONS = (
 )
 
 _AXISYMMETRIC = ("cylinder", "cone", "sphere")
+
+
+def paper_set_size(n_lateral: int = 3, n_depth: int = 4, orientations=PAPER_ORIENTATIONS) -> int:
+    """Grasps per object of :func:`paper_grasp_set` (default 3 x 4 x 7 = 84)."""
+    return int(n_lateral) * int(n_depth) * len(orientations)
+
+
+def paper_subset(n_set: int, k: int) -> np.ndarray:
+    """Indices of ``k`` grasps spread evenly over an object's ``n_set`` grasps.
+
+    ``(arange(k) * n_set) // k``: deterministic, in set order; ``k = n_set`` gives every
+    grasp, smaller ``k`` keeps every ``n_set / k``-th one, so the subset covers the
+    translation grid and (as ``n_set / k`` is rarely a multiple of the 7 orientations) the
+    orientations. ``k > n_set`` is an error.
+    """
+    n_set, k = int(n_set), int(k)
+    if not 0 <= k <= n_set:
+        raise ConfigurationError(f"cannot take {k} grasps of a set of {n_set}")
+    return (np.arange(k, dtype=np.int64) * n_set) // max(k, 1)
 
 
 def table_class(object_name: str) -> str:
@@ -215,6 +258,67 @@ def _hand_points(hand, q0, per_link: int = 200):
     return np.concatenate(pts), hulls
 
 
+def _link_vertices(hand) -> list:
+    """``[(link index, vertices (V, 3) in the link frame)]`` of the links with geometry."""
+    return [
+        (i, np.asarray(lk.mesh.vertices, dtype=np.float64))
+        for i, lk in enumerate(hand.links)
+        if lk.mesh is not None and len(lk.mesh.vertices)
+    ]
+
+
+def _hand_vertices(hand, q) -> np.ndarray:
+    """Link mesh vertices (B, V, 3) in the hand frame at configurations ``q`` (B, n_dof)."""
+    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    fk = hand.forward_kinematics(q)  # (B, n_links, 4, 4)
+    parts = [
+        np.einsum("bij,vj->bvi", fk[:, i, :3, :3], v) + fk[:, i, None, :3, 3]
+        for i, v in _link_vertices(hand)
+    ]
+    if not parts:
+        raise GraspError(f"hand '{hand.name}' has no link geometry")
+    return np.concatenate(parts, axis=1)
+
+
+def _lowest_z(points_hand: np.ndarray, T_object_hand: np.ndarray) -> np.ndarray:
+    """Object-frame height of the lowest of ``points_hand`` under each pose.
+
+    ``points_hand`` : (V, 3) or (B, V, 3) hand-frame points; ``T_object_hand`` : (B, 4, 4).
+    Returns (B,) float, metres. The one table test of this module and of
+    :func:`~nearcontact.grasp.sampling.nominal_grasps` (via :func:`table_gap`): the lowest
+    point of a mesh is one of its vertices, so vertices make the test exact.
+    """
+    T = np.asarray(T_object_hand, dtype=np.float64)
+    P = np.asarray(points_hand, dtype=np.float64)
+    spec = "vj,bj->bv" if P.ndim == 2 else "bvj,bj->bv"
+    return np.einsum(spec, P, T[:, 2, :3]).min(axis=1) + T[:, 2, 3]
+
+
+def table_gap(hand, T_object_hand, q, table_z: float) -> np.ndarray:
+    """Clearance of the hand above the table plane ``z = table_z`` (object frame).
+
+    Parameters
+    ----------
+    hand : HandModel
+    T_object_hand : (B, 4, 4) float
+        Hand poses in the object frame (metres).
+    q : (B, n_dof) float
+        Configurations.
+    table_z : float
+        Height of the table top in the object frame, metres (the shake test puts the
+        object's lowest vertex on it: ``table_z = mesh.vertices[:, 2].min()``).
+
+    Returns
+    -------
+    (B,) float
+        Metres from the lowest point of any link (exact: its lowest vertex) to the plane;
+        negative where the hand is below the table top.
+    """
+    T = np.asarray(T_object_hand, dtype=np.float64).reshape(-1, 4, 4)
+    q = np.asarray(q, dtype=np.float64).reshape(len(T), -1)
+    return _lowest_z(_hand_vertices(hand, q), T) - float(table_z)
+
+
 def _opposition_axis(hand, q0) -> np.ndarray:
     """Unit (3,) hand-frame horizontal (xy) direction separating the fingertips."""
     T = hand.forward_kinematics(q0)[0]
@@ -242,6 +346,7 @@ class _Checker:
         import trimesh
 
         self.hand_pts, self.hulls = _hand_points(hand, q0)
+        self.hand_vertices = _hand_vertices(hand, q0)[0]  # the table test (exact for a plane)
         self.mesh = mesh
         s, _ = trimesh.sample.sample_surface(mesh, 1000, seed=0)
         self.obj_pts = np.concatenate([np.asarray(mesh.vertices), s])
@@ -261,9 +366,12 @@ class _Checker:
 
     def collides(self, T_object_hand) -> bool:
         R, t = T_object_hand[:3, :3], T_object_hand[:3, 3]
-        P = self.hand_pts @ R.T + t
-        if P[:, 2].min() < self.table_z + self.table_clearance:
+        if (
+            _lowest_z(self.hand_vertices, T_object_hand[None])[0]
+            < self.table_z + self.table_clearance
+        ):
             return True
+        P = self.hand_pts @ R.T + t
         lo, hi = self.mesh.bounds
         near = np.all((P >= lo - 1e-9) & (P <= hi + 1e-9), axis=1)
         if near.any():
@@ -301,17 +409,18 @@ def paper_grasp_set(
     *,
     approach: str = "side",
     q0=None,
-    lateral_step: float = 0.015,
+    lateral_step: float = 0.005,
     depth_step: float = 0.01,
     n_lateral: int = 3,
     n_depth: int = 4,
     orientations=PAPER_ORIENTATIONS,
     height: float | None = None,
-    clearance: float = 0.003,
+    clearance: float = 0.001,
     table_clearance: float = 0.005,
     backoff_step: float = 0.005,
     max_backoff: float = 0.15,
     drop_symmetric: bool = False,
+    narrow_side: bool = True,
 ) -> GraspSet:
     """The paper's IV-B.2 grasp set for ``hand`` over ``objects`` (module docstring).
 
@@ -337,6 +446,10 @@ def paper_grasp_set(
         Metres.
     drop_symmetric : bool
         Drop orbit variations of objects symmetric about their vertical axis.
+    narrow_side : bool
+        Side approach: come from the object's ``+y`` side (along ``-y``) instead of its
+        ``+x`` side when it is wider along ``y`` than along ``x``, so the fingers close
+        across its narrow side (``metadata["approach_azimuth"]``: 0 or pi/2 per object).
 
     Returns
     -------
@@ -402,13 +515,24 @@ def paper_grasp_set(
         axis = np.array([0.0, 0.0, 1.0]) if kind == "roll" else vertical_hand
         return T @ make_transform(axis_angle_to_matrix(axis, angle), None)
 
-    hand_pts, _ = _hand_points(hand, q0)
+    hand_vertices = _hand_vertices(hand, q0)[0]
     Ts, Qs, names, classes, tidx, olab, backs, free = [], [], [], [], [], [], [], []
     lat = (np.arange(int(n_lateral)) - (int(n_lateral) - 1) / 2.0) * lateral_step
     dep = np.arange(int(n_depth)) * depth_step
     n_back = int(np.ceil(max_backoff / backoff_step))
     heights = {}
+    azimuths = {}
     for name, mesh in items:
+        # side approach across the object's narrow side: work in a frame turned by 90 deg
+        # about z when the object is wider along y than along x (boxes, ellipsoids)
+        ext = np.ptp(np.asarray(mesh.vertices), axis=0)
+        turn = approach == "side" and narrow_side and ext[1] > ext[0] + 1e-9
+        R_turn = make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.pi / 2))
+        T_turn = R_turn if turn else np.eye(4)  # local -> object frame
+        if turn:
+            mesh = mesh.copy()
+            mesh.apply_transform(np.linalg.inv(T_turn))
+        azimuths[name] = float(np.pi / 2) if turn else 0.0
         V = np.asarray(mesh.vertices)
         z_table = float(V[:, 2].min())
         checker = _Checker(hand, q0, mesh, z_table, clearance, table_clearance)
@@ -419,7 +543,7 @@ def paper_grasp_set(
                 need = 0.0 - z_table  # COM height above the table
                 for _, kind, ang in orientations:
                     T = rotated(make_transform(R_nom, [0.0, 0.0, 0.0]), kind, ang)
-                    low = float((hand_pts @ T[:3, :3].T)[:, 2].min())
+                    low = float(_lowest_z(hand_vertices, T[None])[0])
                     need = max(need, table_clearance + 1e-4 - low)
                 h = need
             else:
@@ -458,7 +582,7 @@ def paper_grasp_set(
                             break
                     if not ok:
                         T, back = T0, 0.0  # keep the translated pose; flag it
-                    Ts.append(T)
+                    Ts.append(T_turn @ T)
                     Qs.append(q0)
                     names.append(name)
                     classes.append(table_class(name))
@@ -484,6 +608,7 @@ def paper_grasp_set(
             "n_depth": int(n_depth),
             "orientations": [list(o) for o in orientations],
             "heights": heights,
+            "approach_azimuth": azimuths,
             "clearance": clearance,
             "table_clearance": table_clearance,
             "backoff_step": backoff_step,

@@ -53,7 +53,10 @@ Actuators and couplings
     and every other joint of the DOF follows through an ``equality joint`` constraint
     ``value_j = (a_j / a_p) value_p + b_j - a_j b_p / a_p`` (a rigid mechanical coupling,
     GraspIt!'s rigid DOF: when one finger of the PR2 gripper touches first the other stops
-    with it and the object is pushed). For a DOF *with* breakaway (Barrett fingers) every
+    with it and the object is pushed; ``solref 0.005`` -- MuJoCo raises it to two steps,
+    8 ms at the default 4 ms step -- with ``solimp 0.99 0.999`` keeps it stiff: the PR2
+    gripper squeezes a 6 cm box by 2.5 mm in all at 4 ms, 4.2 mm with MuJoCo's default
+    impedance). For a DOF *with* breakaway (Barrett fingers) every
     joint of the DOF gets its own position servo whose target follows the coupling of the
     common command ``target_j = a_j q_cmd + b_j``: when the proximal link is blocked the
     distal link keeps closing, which is what the Barrett's clutch does. Gains: each servo
@@ -68,7 +71,10 @@ Contacts and solver
     lets the object spin freely about the line between the contacts, a real finger pad
     does not). Elliptic friction cones with ``impratio = 10`` (MuJoCo's recommended setting
     against the creeping slip of soft contacts in grasping), the ``implicitfast``
-    integrator, Newton solver, ``timestep`` 2 ms by default (stable for these scenes; see
+    integrator, Newton solver, ``timestep`` 4 ms by default (:data:`DEFAULT_TIMESTEP`;
+    stable for these scenes, and the simulated closing stops where the kinematic closing
+    does within the tests' tolerances, as at 2 ms; the 588 grasps of the Barrett paper
+    set get the same success label at 2 ms and 4 ms but for 8 -- see
     ``benchmarks/physics.py`` for the step rate), gravity ``-9.81`` m/s^2.
 Table
     A plane at ``z = 0`` with friction ``mu``; it collides with the object and the hand.
@@ -88,6 +94,7 @@ from ..errors import ConfigurationError, GraspError, InputShapeError, require_ex
 
 __all__ = [
     "DEFAULT_DENSITY",
+    "DEFAULT_TIMESTEP",
     "ShakeScene",
     "ShakeResult",
     "build_scene",
@@ -98,6 +105,8 @@ __all__ = [
 
 #: Default object density (kg/m^3): light wood / 3D-printed plastic.
 DEFAULT_DENSITY = 400.0
+#: Default physics step (s): 4 ms (a 15 s Barrett trial in ~0.4 s of CPU, half of 2 ms).
+DEFAULT_TIMESTEP = 0.004
 #: Density of the hand's links (kg/m^3), used only for their inertia.
 HAND_DENSITY = 1000.0
 #: A mesh is convex when its volume is at least (1 - this) x its hull's volume.
@@ -412,7 +421,7 @@ def build_scene(
     mu: float = 0.4,
     density: float = DEFAULT_DENSITY,
     table: bool = True,
-    timestep: float = 0.002,
+    timestep: float = DEFAULT_TIMESTEP,
     grip_force: float = 15.0,
     torsional: float = 0.002,
     decomposition: str = "auto",
@@ -620,7 +629,7 @@ def build_scene(
                 c0 = b - a * pb / pa
                 equalities.append(
                     f'<joint joint1="j_{name}" joint2="j_{pname}" polycoef="{c0:.9g} {c1:.9g} 0 0 0" '
-                    f'solref="0.005 1"/>'
+                    f'solref="0.005 1" solimp="0.99 0.999 0.001"/>'
                 )
 
     # ---- object ---------------------------------------------------------------------
@@ -923,7 +932,7 @@ def shake_test(
     noise_rpy: float = 0.0,
     mu: float = 0.4,
     density: float = DEFAULT_DENSITY,
-    timestep: float = 0.002,
+    timestep: float = DEFAULT_TIMESTEP,
     grip_force: float = 15.0,
     torsional: float = 0.002,
     decomposition: str = "auto",
@@ -985,7 +994,7 @@ def shake_test(
         Passed to :func:`build_scene`.
     control_every : int
         The arm and finger commands are updated every ``control_every`` physics steps
-        (default 5: 100 Hz at 2 ms).
+        (default 5: 50 Hz at the default 4 ms step).
     record_hz : float
         Trajectory sampling rate (0 disables the trajectory).
     stop_early : bool
@@ -1065,12 +1074,16 @@ def shake_test(
         n = d.ncon
         if n == 0:
             return 0, False, math.inf
-        code = cat[d.contact.geom[:n]].sum(axis=1)
-        om = (code == 3) | (code == 5)
+        con = d.contact  # one binding call per chunk (it dominates the Python cost)
+        g = con.geom[:n]
+        code = cat[g[:, 0]] + cat[g[:, 1]]
+        om = code & 1  # 3 (hand-object) or 5 (table-object): the object's contacts
+        if not om.any():
+            return 0, False, math.inf
         return (
             int(np.count_nonzero(code == 3)),
-            bool(np.any(code == 5)),
-            float(d.contact.dist[:n][om].min()) if om.any() else math.inf,
+            bool((code == 5).any()),
+            float(con.dist[:n][om.astype(bool)].min()),
         )
 
     def hand_pose():

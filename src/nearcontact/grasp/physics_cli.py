@@ -71,7 +71,7 @@ def add_parser(sub) -> None:
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient (0.4)")
     p.add_argument("--density", type=float, default=None, help="object density kg/m^3 (400)")
     p.add_argument("--grip-force", type=float, default=15.0, help="servo force limit, N (15)")
-    p.add_argument("--timestep", type=float, default=0.002, help="physics step, s (0.002)")
+    p.add_argument("--timestep", type=float, default=0.004, help="physics step, s (0.004)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise-xyz", type=float, default=0.0, help="pose noise sigma, m")
     p.add_argument("--noise-rpy", type=float, default=0.0, help="pose noise sigma, rad")

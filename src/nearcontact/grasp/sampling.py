@@ -30,7 +30,12 @@ Standoff
     as the open fingers allow: objects that fit between the fingers start inside the
     hand (a power grasp), larger ones with the closest finger link ``clearance`` to
     ``clearance + 2 mm`` away. Grasps whose closing touches the object with fewer than
-    ``min_contact_links`` (1) distinct links are rejected and redrawn. Distances come from
+    ``min_contact_links`` (1) distinct links are rejected and redrawn. When a table
+    height ``table_z`` is given (the physics label's table), a hand whose open pose comes
+    closer than ``table_clearance`` (5 mm) to the table is backed off along its ``-z``
+    just enough when it approaches downward (top approaches on low objects) and
+    rejected otherwise, and grasps whose kinematic closing passes below the table are
+    rejected. Distances come from
     :func:`~nearcontact.grasp.closing.link_distances` (exact within ~3 mm of the surface,
     a TSDF lower bound beyond). Approach lines that miss the object are redrawn.
 
@@ -140,6 +145,8 @@ def nominal_grasps(
     offset: float | None = None,
     max_rounds: int = 20,
     min_contact_links: int = 1,
+    table_z: float | None = None,
+    table_clearance: float = 0.005,
 ) -> NominalGrasps:
     """Sample ``n`` nominal grasps of ``hand`` around ``obj`` (module docstring).
 
@@ -168,6 +175,21 @@ def nominal_grasps(
         a nominal grasp is one that grasps (the paper's pre-shapes were chosen so). An
         object too wide for the open hand otherwise gets a palm backed off until the
         fingertips clear it, and the fingers close on air. 0 keeps every placed grasp.
+    table_z : float, metres, optional
+        Height of a table top (the plane ``z = table_z``, object frame) under the object,
+        as the shake test places it (``obj.mesh.vertices[:, 2].min()``: the object stands
+        on its lowest vertex). When given, an open hand closer than ``table_clearance``
+        to the plane is backed off along its ``-z`` by what the plane needs when its
+        approach points down (``z`` axis at least 0.1 below horizontal, back-off at most
+        the hand's reach); grasps are redrawn whose open hand still comes closer than
+        ``table_clearance`` to the plane, or whose kinematic closing
+        (:func:`~nearcontact.grasp.closing.close_hand`, sampled at 4 configurations from
+        ``q0`` to where it stops) puts any link below it
+        (:func:`~nearcontact.grasp.paper_grasps.table_gap`, exact on the link vertices).
+        ``None`` (default): no table, and the draws are those of earlier versions.
+    table_clearance : float, metres
+        Clearance of the open hand above the table (default 5 mm, as
+        :func:`~nearcontact.grasp.paper_grasps.paper_grasp_set`).
 
     Returns
     -------
@@ -175,6 +197,7 @@ def nominal_grasps(
     """
     from ..geometry.prepared import prepare_object
     from .closing import link_distances
+    from .paper_grasps import table_gap
 
     n = int(n)
     if n < 0:
@@ -186,6 +209,10 @@ def nominal_grasps(
         raise GraspError("approaches is empty")
     if not (standoff > 0 and tolerance > 0 and clearance > 0):
         raise GraspError("standoff, clearance and tolerance must be > 0 metres")
+    if table_z is not None and not np.isfinite(table_z):
+        raise GraspError(f"table_z must be a finite height in metres, got {table_z!r}")
+    if not (np.isfinite(table_clearance) and table_clearance >= 0):
+        raise GraspError(f"table_clearance must be >= 0 metres, got {table_clearance!r}")
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng(0 if rng is None else int(rng))
     obj = prepare_object(obj) if not hasattr(obj, "sdf") else obj
@@ -233,12 +260,30 @@ def nominal_grasps(
         d, ok = _approach(
             hand, obj, T, Q, standoff, clearance, tolerance, start + R_obj + reach, link_distances
         )
-        if min_contact_links > 0 and ok.any():
+        if table_z is not None and ok.any():  # the open hand clears the table
+            cand = np.nonzero(ok)[0]
+            gap = table_gap(hand, T[cand], Q[cand], table_z)
+            # a downward approach backs off (up) by exactly what the table needs
+            down = -T[cand, 2, 2]  # height gained per metre of back-off along -z
+            lift = np.where(gap < table_clearance, table_clearance - gap, 0.0)
+            fix = (lift > 0) & (down > 0.1)
+            back = np.where(fix, lift / np.where(down > 0.1, down, 1.0), 0.0)
+            fix &= back <= reach
+            T[cand[fix], :3, 3] -= T[cand[fix], :3, 2] * back[fix, None]
+            if fix.any():
+                d[cand[fix]] = link_distances(hand, obj, T[cand[fix]], Q[cand[fix]]).min(axis=1)
+            ok[cand] = (gap >= table_clearance) | fix
+        if (min_contact_links > 0 or table_z is not None) and ok.any():
             from .closing import close_hand
 
             cand = np.nonzero(ok)[0]
             res = close_hand(hand, obj, T[cand], Q[cand], record_trajectory=False)
             grasping = np.array([len(np.unique(c.link)) >= min_contact_links for c in res.contacts])
+            if table_z is not None:  # and so does its closing sweep
+                q_end = np.asarray(res.q, dtype=np.float64)
+                for f in (0.25, 0.5, 0.75, 1.0):
+                    qf = Q[cand] + f * (q_end - Q[cand])
+                    grasping &= table_gap(hand, T[cand], qf, table_z) >= 0.0
             ok = np.zeros_like(ok)
             ok[cand[grasping]] = True
         for i in np.nonzero(ok)[0][:need]:

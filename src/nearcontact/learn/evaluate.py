@@ -72,6 +72,8 @@ PAPER_TABLE1 = {
     "ellipsoid": {"successes": 17, "failures": 53, "eps": 0.42, "gq1": (0.40, 0.43),
                   "gq2": (0.63, 0.59), "gq3": (0.76, 0.79), "gq4": (0.83, 0.82)},
 }  # fmt: skip
+#: object classes folded into a Table I row of the paper
+TABLE1_CLASS = {"box": "cube", "sphere": "ellipsoid"}
 GQ_MODELS = ("gq1", "gq2", "gq3", "gq4")
 _MODEL_LABELS = {
     "sdf": "SDF CNN",
@@ -390,7 +392,9 @@ def table1(results: dict, threshold: float = SUCCESS_THRESHOLD) -> tuple[str, di
         if len(r.fold) != n or not np.array_equal(r.object_class, ref.object_class):
             raise ConfigError("table1 results must cover the same rows")
     success = np.asarray(ref.truth["success"], dtype=bool)
-    classes = ref.object_class
+    # Table I's rows: boxes count as cubes and spheres as ellipsoids (the paper has no
+    # box or sphere row), as nearcontact.grasp.paper_grasps.table_class groups them
+    classes = np.array([TABLE1_CLASS.get(str(c), str(c)) for c in ref.object_class])
     eps_ok = (np.asarray(ref.truth["eps"]) > threshold) == success
     acc = {"eps": _accuracy_by_class(eps_ok, classes)}
     for gq in GQ_MODELS:
