@@ -41,9 +41,14 @@ def raw_cast_timing(caster, origins, dirs):
     if caster.backend == "open3d":
         import open3d as o3d
 
-        rays = np.ascontiguousarray(np.concatenate([origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)], axis=1), dtype=np.float32)
+        rays = np.ascontiguousarray(
+            np.concatenate([origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)], axis=1),
+            dtype=np.float32,
+        )
         tensor = o3d.core.Tensor(rays)
-        return measure(lambda: caster._scene.cast_rays(tensor), repeat=15, warmup=3), "open3d cast_rays"
+        return measure(
+            lambda: caster._scene.cast_rays(tensor), repeat=15, warmup=3
+        ), "open3d cast_rays"
     if caster.backend == "embree":
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
@@ -63,12 +68,19 @@ def bench_sdf_feature():
     pts, _ = hand.grid_points(T, q)
     pts32 = np.ascontiguousarray(pts.reshape(-1, 3), dtype=np.float32)
     lookup = measure(lambda: obj.sdf.query(pts32), repeat=5)
-    emit({
-        "benchmark": "sdf_feature_shadow", "grasps": n, "lookups": int(pts32.shape[0]),
-        "seconds": feature["median_s"], "grasps_per_s": rate(n, feature["median_s"]),
-        "target_grasps_per_s": 5000, "lookup_only_seconds": lookup["median_s"],
-        "lookup_share": lookup["median_s"] / feature["median_s"], "timing": feature,
-    })
+    emit(
+        {
+            "benchmark": "sdf_feature_shadow",
+            "grasps": n,
+            "lookups": int(pts32.shape[0]),
+            "seconds": feature["median_s"],
+            "grasps_per_s": rate(n, feature["median_s"]),
+            "target_grasps_per_s": 5000,
+            "lookup_only_seconds": lookup["median_s"],
+            "lookup_share": lookup["median_s"] / feature["median_s"],
+            "timing": feature,
+        }
+    )
 
 
 def bench_wedge_feature(backend: str = "auto"):
@@ -87,13 +99,21 @@ def bench_wedge_feature(backend: str = "auto"):
     origins, dirs = rays[:, :3], rays[:, 3:]
     raw, raw_kind = raw_cast_timing(obj.caster, origins, dirs)
     n_rays = origins.shape[0]
-    emit({
-        "benchmark": "wedge_feature_barrett", "rays": n_rays, "faces": len(obj.mesh.faces),
-        "backend": obj.caster.backend, "seconds": feat["median_s"], "target_seconds": 0.010,
-        "raw_cast_seconds": raw["median_s"], "raw_kind": raw_kind,
-        "ratio_to_raw": feat["median_s"] / raw["median_s"], "target_ratio": 1.3,
-        "rays_per_s": rate(n_rays, feat["median_s"]),
-    })
+    emit(
+        {
+            "benchmark": "wedge_feature_barrett",
+            "rays": n_rays,
+            "faces": len(obj.mesh.faces),
+            "backend": obj.caster.backend,
+            "seconds": feat["median_s"],
+            "target_seconds": 0.010,
+            "raw_cast_seconds": raw["median_s"],
+            "raw_kind": raw_kind,
+            "ratio_to_raw": feat["median_s"] / raw["median_s"],
+            "target_ratio": 1.3,
+            "rays_per_s": rate(n_rays, feat["median_s"]),
+        }
+    )
 
 
 if __name__ == "__main__":

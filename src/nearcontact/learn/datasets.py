@@ -276,7 +276,9 @@ def _input_buffer(shape) -> np.ndarray:
     import tempfile
 
     nbytes = int(np.prod(shape, dtype=np.int64)) * 4
-    limit = float(os.environ.get("NEARCONTACT_MAX_INMEMORY_GB", MAX_INMEMORY_BYTES / 1024**3)) * 1024**3
+    limit = (
+        float(os.environ.get("NEARCONTACT_MAX_INMEMORY_GB", MAX_INMEMORY_BYTES / 1024**3)) * 1024**3
+    )
     if nbytes <= limit:
         return np.empty(shape, dtype=np.float32)
     fd, path = tempfile.mkstemp(prefix="nearcontact-inputs-", suffix=".npy")
