@@ -5,10 +5,11 @@ Method
 1. ``quick``: wall time of ``python -m nearcontact.cli generate quick --executor process
    --workers 2`` in a fresh subprocess (imports, JIT warm-up and writing included:
    "all-in"). Target (issue 6): <= 180 s on 2 cores.
-2. Reduced ``paper`` preset, per hand: the paper's hands, objects and protocol with
-   fewer variations (``--translations x --orientations + --joint`` per grasp; the PR2
-   has no joint noise), ``--objects`` objects (every second of the paper's 15) and
-   ``--per-object`` nominal grasps per object, one object per shard (as in ``paper``). For each hand, each executor
+2. ``paper`` preset, per hand: the paper's hands, objects and protocol, by default
+   with its variations (``--translations x --orientations + --joint`` per grasp; the
+   PR2 has no joint noise), ``--objects`` objects (every second of the paper's 15
+   first; 15 = all) and ``--per-object`` nominal grasps per object, one object per
+   shard (as in ``paper``). For each hand, each executor
    (serial, process with 2 workers, Ray with 2 workers) generates the same dataset into
    a fresh directory, in one run; we report samples/s (samples / wall time of
    ``generate_dataset``, worker start-up included) and the speed-up over serial
@@ -16,13 +17,23 @@ Method
    local Ray cluster is started once (its start-up time reported as ``ray_init_s``);
    process pools are started inside each timed run.
    A warm-up serial run of one shard per hand precedes the timings (numba caches).
-3. Peak memory per worker: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` measured by
+3. Machine scaling (``machine_scaling``, at the start and the end): one CPU-bound loop
+   in 1 spawned process, then in 2 at once; the ratio of their total rates is what 2
+   workers can gain on this machine at best (2.0 on two free cores). Each executor's
+   ``of_machine_scaling`` is its speed-up divided by that ratio.
+4. Peak memory per worker: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` measured by
    each task at its end (recorded in the manifest as ``worker_peak_rss_mb``); we
    report the maximum over tasks. Target <= 2 GB.
 
-    python benchmarks/generate.py [--objects 6] [--per-object 2] [--translations 10]
-                                  [--orientations 16] [--joint 40] [--hands barrett,pr2,shadow]
+    python benchmarks/generate.py [--objects 8] [--per-object 1] [--translations 20]
+                                  [--orientations 64] [--joint 150] [--hands barrett,pr2,shadow]
                                   [--skip-quick] [--skip-ray]
+
+The defaults are the ``paper`` preset's per-grasp counts (1,430 variations, 1,280 for
+the PR2) on 8 of its 15 objects: one shard per object, so each of the 2 workers gets 4
+shards and its start-up (spawn, imports, Open3D, numba caches: ~4 s) is amortised as in
+a paper run (15 shards per hand). About 15 minutes on 2 cores. Smaller settings measure
+mostly that start-up (2 shards of 1,430: process 1.34x serial).
 """
 
 from __future__ import annotations
@@ -36,6 +47,41 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+def _spin(seconds: float) -> float:
+    """CPU-bound work for about ``seconds`` (pure Python arithmetic); returns the
+    iterations done per second of this process's wall time."""
+    import math
+
+    n, x = 0, 0.0
+    t0 = time.perf_counter()
+    while True:
+        for i in range(20_000):
+            x += math.sqrt(i + 1.5)
+        n += 20_000
+        if time.perf_counter() - t0 >= seconds:
+            return n / (time.perf_counter() - t0)
+
+
+def _machine_scaling(seconds: float = 5.0) -> dict:
+    """The machine's own 2-process scaling, the reference for the executors' speed-up:
+    the same CPU-bound loop in 1 spawned process, then in 2 at once; ratio of the
+    total rates (2.0 on two free cores; less where the vCPUs share a core or the host
+    steals time)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        list(pool.map(_spin, [0.2, 0.2]))  # start both workers
+        one = pool.submit(_spin, seconds).result()
+        two = sum(pool.map(_spin, [seconds, seconds]))
+    return {
+        "one_process_rate": round(one),
+        "two_process_rate": round(two),
+        "ratio": round(two / one, 3),
+    }
 
 
 def _quick(tmp: Path) -> dict:
@@ -81,8 +127,10 @@ def _reduced_paper(hand: str, args) -> dict:
     cfg = load_config("paper")
     raw = dict(cfg)
     raw["hands"] = [{"name": hand}]
-    # every second object: all sizes and several shapes in a few objects
-    raw["objects"] = [{"name": o["name"]} for o in cfg["objects"][::2][: args.objects]]
+    # every second object first (all sizes and several shapes in a few objects), then
+    # the others: --objects 15 is the paper preset's whole object list
+    order = cfg["objects"][::2] + cfg["objects"][1::2]
+    raw["objects"] = [{"name": o["name"]} for o in order[: args.objects]]
     raw["grasps"] = {**cfg["grasps"], "per_object": args.per_object}
     # one shard per object, as in the paper preset: a worker prepares each object once
     raw["shard"] = {**cfg["shard"], "grasps": args.per_object}
@@ -104,11 +152,11 @@ def _hashes(root: Path) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--objects", type=int, default=6)
-    ap.add_argument("--per-object", type=int, default=2)
-    ap.add_argument("--translations", type=int, default=10)
-    ap.add_argument("--orientations", type=int, default=16)
-    ap.add_argument("--joint", type=int, default=40)
+    ap.add_argument("--objects", type=int, default=8)
+    ap.add_argument("--per-object", type=int, default=1)
+    ap.add_argument("--translations", type=int, default=20)
+    ap.add_argument("--orientations", type=int, default=64)
+    ap.add_argument("--joint", type=int, default=150)
     ap.add_argument("--hands", default="barrett,pr2,shadow")
     ap.add_argument("--skip-quick", action="store_true")
     ap.add_argument("--skip-ray", action="store_true")
@@ -131,7 +179,9 @@ def main(argv=None) -> int:
         },
         "params": vars(args),
         "load_average_start": os.getloadavg(),
+        "machine_scaling": _machine_scaling(),
     }
+    print(json.dumps({"machine_scaling": out["machine_scaling"]}), file=sys.stderr)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         if not args.skip_quick:
@@ -179,6 +229,12 @@ def main(argv=None) -> int:
             s = res["serial"]["samples_per_s"]
             for ex in res:
                 res[ex]["speedup"] = round(res[ex]["samples_per_s"] / s, 2)
+                # share of the machine's own 2-process scaling that the executor reaches
+                res[ex]["of_machine_scaling"] = (
+                    round(res[ex]["speedup"] / out["machine_scaling"]["ratio"], 2)
+                    if res[ex]["workers"] > 1
+                    else None
+                )
             per_hand[hand] = res
             print(json.dumps({hand: res}), file=sys.stderr)
         if not args.skip_ray:
@@ -187,6 +243,7 @@ def main(argv=None) -> int:
         out["worker_peak_rss_mb"] = peak
         out["load_average_end"] = os.getloadavg()
         out["targets"] = {"quick_s": 180, "speedup": 1.7, "peak_rss_mb": 2048}
+        out["machine_scaling_end"] = _machine_scaling()
     print(json.dumps(out, indent=1))
     return 0
 

@@ -199,3 +199,27 @@ def test_cast_prepared_equals_cast(backend):
     t2, none = caster.cast_prepared(rays, 0.05, want_face=False)
     assert none is None
     np.testing.assert_array_equal(t2, t)
+
+
+def test_open3d_thread_count_setting_keeps_hits():
+    """``set_num_threads`` (the dataset workers set 1) changes nothing but the threads."""
+    pytest.importorskip("open3d")
+    from nearcontact.geometry import raycast
+
+    mesh = make_shape("sphere-m")
+    rc = RayCaster(mesh, backend="open3d")
+    rng = np.random.default_rng(5)
+    o = rng.normal(size=(4000, 3)) * 0.2
+    d = -o + rng.normal(size=o.shape) * 0.05
+    ref = rc.cast(o, d)
+    before = raycast.set_num_threads(1)
+    try:
+        assert raycast.get_num_threads() == 1
+        one = rc.cast(o, d)
+    finally:
+        raycast.set_num_threads(before)
+    assert raycast.get_num_threads() == before
+    np.testing.assert_array_equal(one.distance, ref.distance)
+    np.testing.assert_array_equal(one.face, ref.face)
+    with pytest.raises(InputShapeError):
+        raycast.set_num_threads(-1)

@@ -296,3 +296,19 @@ def test_tsdf_lower_bound_valid_and_tighter_than_interpolant(name):
     lb, s = bounds(P, og.tv, og.to, og.tinv_h, og.eps)
     assert np.all(lb <= true + 1e-9)
     assert np.mean(true - lb) < 0.8 * np.mean(true - (s - og.eps))
+
+
+def test_closing_cache_releases_dropped_objects(barrett):
+    """The per-object closing grids live as long as the prepared object, no longer."""
+    import gc
+
+    from nearcontact.grasp import closing
+
+    obj = nc.prepare_object("cube-s")
+    T = invert_transform(make_transform(None, [0.0, 0.0, 0.12]))
+    close_hand(barrett, obj, T, record_trajectory=False)
+    key = id(obj)
+    assert key in closing._OBJECT_CACHE
+    del obj
+    gc.collect()
+    assert key not in closing._OBJECT_CACHE

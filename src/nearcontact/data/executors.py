@@ -7,8 +7,9 @@ pools to one thread each (:data:`THREAD_ENV`, numba, torch) so ``workers`` proce
 use ``workers`` cores.
 
 ``serial``
-    In this process, in task order, as one worker: numba's thread count is set to 1 for
-    the run (and restored), so the cost and the arithmetic match one process worker.
+    In this process, in task order, as one worker: numba's and Open3D's ray-casting
+    thread counts are set to 1 for the run (and restored), so the cost and the
+    arithmetic match one process worker.
 ``process``
     :class:`concurrent.futures.ProcessPoolExecutor` with the ``spawn`` start method
     (no forked locks or thread pools). A pool broken by a killed worker is rebuilt and
@@ -44,7 +45,8 @@ THREAD_ENV = {
 
 
 def limit_threads() -> None:
-    """Limit this process to one native thread per library (call first in a worker)."""
+    """Limit this process to one native thread per library (call first in a worker):
+    the :data:`THREAD_ENV` variables, numba, Open3D's ray casting and torch."""
     os.environ.update(THREAD_ENV)
     try:
         import numba
@@ -52,6 +54,9 @@ def limit_threads() -> None:
         numba.set_num_threads(1)
     except Exception:  # pragma: no cover - numba's pool may be fixed already
         pass
+    from ..geometry import raycast
+
+    raycast.set_num_threads(1)  # Open3D's Embree pool ignores OMP_NUM_THREADS
     import sys
 
     if "torch" in sys.modules:  # pragma: no cover - only if something imported it
@@ -66,12 +71,16 @@ def _single_threaded():
     except ImportError:  # pragma: no cover
         yield
         return
+    from ..geometry import raycast
+
     before = numba.get_num_threads()
     numba.set_num_threads(1)
+    rays_before = raycast.set_num_threads(1)
     try:
         yield
     finally:
         numba.set_num_threads(before)
+        raycast.set_num_threads(rays_before)
 
 
 def default_workers() -> int:

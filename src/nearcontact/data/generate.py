@@ -148,8 +148,9 @@ def _load_object(ocfg: dict, hand_span: float):
             src = mesh
         else:
             src = ocfg["name"]
-        if len(_OBJECTS) >= 4:  # bounded per-worker cache (TSDFs are large)
-            _OBJECTS.pop(next(iter(_OBJECTS)))
+        # one prepared object per worker (a TSDF and its closing grids are ~0.1-0.3 GB):
+        # tasks are per object, so a worker rarely meets an object again once it moved on
+        _OBJECTS.clear()
         _OBJECTS[key] = prepare_object(src, hand_span=hand_span)
     return _OBJECTS[key]
 

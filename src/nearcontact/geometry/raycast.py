@@ -3,7 +3,9 @@
 One interface, :class:`RayCaster`, over three backends:
 
 ``"open3d"``
-    ``open3d.t.geometry.RaycastingScene.cast_rays`` (Embree inside, multi-threaded).
+    ``open3d.t.geometry.RaycastingScene.cast_rays`` (Embree inside, multi-threaded: all
+    cores by default, :func:`set_num_threads` limits it -- the dataset executors set 1
+    per worker, since ``OMP_NUM_THREADS`` does not reach it).
 ``"embree"``
     ``embreex`` (Embree 4, single-threaded ``rtcIntersect1`` per ray).
 ``"numpy"``
@@ -37,6 +39,23 @@ from ._kernels import pack_rays
 BACKENDS = ("open3d", "embree", "numpy")
 _BACKEND_MODULES = {"open3d": "open3d", "embree": "embreex", "numpy": "numpy"}
 _O3D_INVALID = np.uint32(0xFFFFFFFF)
+_NUM_THREADS = 0  # Open3D's cast_rays thread count; 0 = automatic (all cores)
+
+
+def set_num_threads(n: int) -> int:
+    """Set the threads of the ``"open3d"`` backend's ray casting (0: all cores, its
+    default); returns the previous value. The other backends are single-threaded."""
+    global _NUM_THREADS
+    n = int(n)
+    if n < 0:
+        raise InputShapeError(f"thread count must be >= 0, got {n}")
+    before, _NUM_THREADS = _NUM_THREADS, n
+    return before
+
+
+def get_num_threads() -> int:
+    """The ``"open3d"`` backend's ray-casting thread count (0: all cores)."""
+    return _NUM_THREADS
 
 
 @dataclass(frozen=True)
@@ -220,7 +239,9 @@ class RayCaster:
             )
 
         if self.backend == "open3d":
-            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
+            res = self._scene.cast_rays(
+                self._o3d.core.Tensor.from_numpy(rays), nthreads=_NUM_THREADS
+            )
             t = res["t_hit"].numpy()
             ids = res["primitive_ids"].numpy()
             hit = ids != _O3D_INVALID
@@ -264,7 +285,9 @@ class RayCaster:
         n = rays.shape[0]
         face = None
         if self.backend == "open3d":
-            res = self._scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays))
+            res = self._scene.cast_rays(
+                self._o3d.core.Tensor.from_numpy(rays), nthreads=_NUM_THREADS
+            )
             t = res["t_hit"].numpy()  # inf on a miss
             if want_face:
                 face = res["primitive_ids"].numpy().astype(np.int64)

@@ -1402,7 +1402,6 @@ def _sharp_features(mesh: trimesh.Trimesh, spacing: float):
 class _ObjectGeometry:
     def __init__(self, prepared):
         sdf = prepared.sdf
-        self.prepared = prepared
         self.eps = math.sqrt(3.0) / 2.0 * float(sdf.voxel_size) + 1e-6
         self.band = self.eps + BAND_MARGIN
         self.index = _MeshIndex(prepared.mesh, self.band)
@@ -1687,11 +1686,16 @@ def _object_geometry(obj):
     entry = _OBJECT_CACHE.get(id(obj))
     if entry is not None and entry[0]() is obj:
         return obj, entry[1]
-    geo = _ObjectGeometry(obj)
-    for key in [k for k, (ref, _) in _OBJECT_CACHE.items() if ref() is None]:
-        del _OBJECT_CACHE[key]
+    geo = _ObjectGeometry(obj)  # holds arrays only, never the object: the entry dies with it
     _OBJECT_CACHE[id(obj)] = (weakref.ref(obj), geo)
+    weakref.finalize(obj, _drop_object, id(obj), geo)
     return obj, geo
+
+
+def _drop_object(key: int, geo) -> None:
+    entry = _OBJECT_CACHE.get(key)
+    if entry is not None and entry[1] is geo:
+        del _OBJECT_CACHE[key]
 
 
 # ========================================================================== result
