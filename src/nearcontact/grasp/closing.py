@@ -103,6 +103,7 @@ from numba import njit, prange
 
 from ..conventions import CONTACT_THRESHOLD, as_transforms
 from ..errors import ConfigurationError, GraspError, InputShapeError
+from ..hands.model import _fk_one
 
 __all__ = ["ClosingResult", "close_hand", "link_distances", "STOP_REASONS"]
 
@@ -729,49 +730,6 @@ def _distance_kernel(
                 feats, l_alo, l_ahi, l_glo, l_ginv, l_gdims, l_cbase, l_has, lst, ltr, ltd, LV, LF,
                 lfn, len_, lvn, gval, cval, cflag, pscr,
             )  # fmt: skip
-
-
-@njit(cache=True, inline="always")
-def _fk_one(jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, out, M):
-    """Forward kinematics of one configuration into ``out`` (L, 4, 4) (HandModel's FK)."""
-    for i in range(4):
-        for j in range(4):
-            out[root, i, j] = T_root[i, j]
-    for kk in range(order.shape[0]):
-        k = order[kk]
-        p = parent[k]
-        c = child[k]
-        v = jv[k]
-        if types[k] == 0:
-            s = np.sin(v)
-            c1 = 1.0 - np.cos(v)
-            for i in range(3):
-                for j in range(3):
-                    M[i, j] = origins[k, i, j] + s * RoK[k, i, j] + c1 * RoK2[k, i, j]
-        else:
-            for i in range(3):
-                for j in range(3):
-                    M[i, j] = origins[k, i, j]
-        for i in range(3):
-            acc_t = out[p, i, 3]
-            for m in range(3):
-                acc_t += out[p, i, m] * origins[k, m, 3]
-            for j in range(3):
-                acc = 0.0
-                for m in range(3):
-                    acc += out[p, i, m] * M[m, j]
-                out[c, i, j] = acc
-            out[c, i, 3] = acc_t
-        if types[k] == 1:
-            for i in range(3):
-                d = 0.0
-                for m in range(3):
-                    d += out[c, i, m] * axes[k, m]
-                out[c, i, 3] += d * v
-        out[c, 3, 0] = 0.0
-        out[c, 3, 1] = 0.0
-        out[c, 3, 2] = 0.0
-        out[c, 3, 3] = 1.0
 
 
 @njit(cache=True, parallel=True)

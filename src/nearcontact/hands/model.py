@@ -895,50 +895,57 @@ class HandModel:
         )
 
 
+@njit(cache=True, inline="always")
+def _fk_one(jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, out, M):
+    """Forward kinematics of one configuration ``jv`` (n_joints,) into ``out``
+    (n_links, 4, 4); ``M`` (3, 3) is scratch. Shared with the closing loop."""
+    for i in range(4):
+        for j in range(4):
+            out[root, i, j] = T_root[i, j]
+    for kk in range(order.shape[0]):
+        k = order[kk]
+        p = parent[k]
+        c = child[k]
+        v = jv[k]
+        if types[k] == 0:
+            s = np.sin(v)
+            c1 = 1.0 - np.cos(v)
+            for i in range(3):
+                for j in range(3):
+                    M[i, j] = origins[k, i, j] + s * RoK[k, i, j] + c1 * RoK2[k, i, j]
+        else:
+            for i in range(3):
+                for j in range(3):
+                    M[i, j] = origins[k, i, j]
+        for i in range(3):
+            acc_t = out[p, i, 3]
+            for m in range(3):
+                acc_t += out[p, i, m] * origins[k, m, 3]
+            for j in range(3):
+                acc = 0.0
+                for m in range(3):
+                    acc += out[p, i, m] * M[m, j]
+                out[c, i, j] = acc
+            out[c, i, 3] = acc_t
+        if types[k] == 1:
+            for i in range(3):
+                d = 0.0
+                for m in range(3):
+                    d += out[c, i, m] * axes[k, m]
+                out[c, i, 3] += d * v
+        out[c, 3, 0] = 0.0
+        out[c, 3, 1] = 0.0
+        out[c, 3, 2] = 0.0
+        out[c, 3, 3] = 1.0
+
+
 def _fk_impl(jv, order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, out):
     """Forward kinematics for a batch; parallel over configurations (see ``_fk_numpy``)."""
-    B = jv.shape[0]
-    n_order = order.shape[0]
-    for b in prange(B):
+    for b in prange(jv.shape[0]):
         M = np.empty((3, 3))
-        for i in range(4):
-            for j in range(4):
-                out[b, root, i, j] = T_root[i, j]
-        for kk in range(n_order):
-            k = order[kk]
-            p = parent[k]
-            c = child[k]
-            v = jv[b, k]
-            if types[k] == 0:
-                s = np.sin(v)
-                c1 = 1.0 - np.cos(v)
-                for i in range(3):
-                    for j in range(3):
-                        M[i, j] = origins[k, i, j] + s * RoK[k, i, j] + c1 * RoK2[k, i, j]
-            else:
-                for i in range(3):
-                    for j in range(3):
-                        M[i, j] = origins[k, i, j]
-            for i in range(3):
-                acc_t = out[b, p, i, 3]
-                for m in range(3):
-                    acc_t += out[b, p, i, m] * origins[k, m, 3]
-                for j in range(3):
-                    acc = 0.0
-                    for m in range(3):
-                        acc += out[b, p, i, m] * M[m, j]
-                    out[b, c, i, j] = acc
-                out[b, c, i, 3] = acc_t
-            if types[k] == 1:
-                for i in range(3):
-                    d = 0.0
-                    for m in range(3):
-                        d += out[b, c, i, m] * axes[k, m]
-                    out[b, c, i, 3] += d * v
-            out[b, c, 3, 0] = 0.0
-            out[b, c, 3, 1] = 0.0
-            out[b, c, 3, 2] = 0.0
-            out[b, c, 3, 3] = 1.0
+        _fk_one(
+            jv[b], order, parent, child, types, origins, axes, RoK, RoK2, T_root, root, out[b], M
+        )
 
 
 _fk_kernel = njit(cache=True, parallel=True, fastmath=False)(_fk_impl)
