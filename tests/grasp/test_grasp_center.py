@@ -69,7 +69,9 @@ def test_barrett_and_pr2_draws_unchanged():
         obj = nc.prepare_object("cube-m", hand_span=hand.span)
         g = nominal_grasps(hand, obj, 6, np.random.default_rng(3), approaches=("top", "side"))
         got = [float(g.T_object_hand[:, :3, 3].sum()), float(g.T_object_hand[0, 0, 3])]
-        np.testing.assert_allclose(got, expect, rtol=0, atol=1e-12)
+        # 1e-9 m: far below any change of the draws (millimetres), above the float
+        # differences between machines and library builds (1.6e-10 seen)
+        np.testing.assert_allclose(got, expect, rtol=0, atol=1e-9)
         # an explicit zero centre is the same arithmetic, bit for bit
         z = nominal_grasps(hand.with_grasp_center([0, 0, 0]), obj, 6, 3)
         np.testing.assert_array_equal(

@@ -51,11 +51,13 @@ def box():
 
 
 FAST = dict(duration=1.5, lift_time=0.6, hold_time=0.2, record_hz=20.0)
-#: The PR2 gripper squeezes with 15 N (a real PR2 gripper is far stronger than a Barrett
+#: The PR2 gripper squeezes with 20 N (a real PR2 gripper is far stronger than a Barrett
 #: finger): at the 5 N default (issue 17, chosen for the Barrett's contact penetration) the
 #: 86 g box slips 15 mm in the pads while lifted (still held) and the torus pinched from
-#: above is not lifted.
-PR2_GRIP = dict(grip_force=15.0)
+#: above is not lifted. At 15 N the torus pinch sat at the edge of the slip tolerance
+#: (21.5 mm of slip under MuJoCo 4.0.1, 26.1 mm and "slipped" under 4.2.0); at 20 N it
+#: slips 0.2 mm under both.
+PR2_GRIP = dict(grip_force=20.0)
 
 
 @pytest.mark.parametrize("axis,width", [("y", 0.06), ("x", 0.04)])
