@@ -36,6 +36,23 @@ def test_label_transform_inverse_and_standardisation():
     assert np.all(lt.inverse(np.full((1, 2), -50.0)) >= 0.0)  # clipped at 0
 
 
+def test_label_transform_inverse_stays_within_the_training_labels():
+    rng = np.random.default_rng(1)
+    mu = rng.lognormal(np.log(0.01), 1.0, 300)
+    mu[:30] = 0.0
+    y = np.stack([mu, (0.3 * mu) ** 2], 1)
+    lt = LabelTransform.fit(y)
+    # an extrapolating model: z far outside the training range on both sides
+    out = lt.inverse(np.array([[40.0, 40.0], [-40.0, -40.0]]))
+    np.testing.assert_allclose(out[0], y.max(0), rtol=1e-9)
+    np.testing.assert_allclose(out[1], y.min(0), atol=1e-15)
+    # the range travels with the transform (checkpoints), and old dicts without it load
+    d = lt.to_dict()
+    np.testing.assert_array_equal(LabelTransform.from_dict(d).inverse([[40.0, 40.0]]), out[:1])
+    old = {k: v for k, v in d.items() if k not in ("lo", "hi")}
+    assert LabelTransform.from_dict(old).inverse([[40.0, 40.0]])[0, 0] > 1e6
+
+
 def test_label_transform_rejects_bad_labels():
     with pytest.raises(InputShapeError, match="eps_mean"):
         LabelTransform.fit(np.array([[0.01, 1e-6], [-0.5, 1e-6]]))

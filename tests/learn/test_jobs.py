@@ -34,12 +34,17 @@ def test_parallel_tasks_return_models_and_events(small_table, tiny_config):
     for p, s, t in zip(par, ser, tasks, strict=True):
         np.testing.assert_array_equal(p["pred"]["eps_mean"], s["pred"]["eps_mean"])
         assert p["history"]["loss"] == s["history"]["loss"]
-        # the kept model is rebuilt in the parent and predicts like the serial one
-        a = p["result"].predict(small_table, np.arange(72, 96))["eps_mean"]
-        np.testing.assert_array_equal(a, s["pred"]["eps_mean"])
-        # and like a direct train_model call with the same rows
+        # a direct train_model call with the same rows predicts the same bits
         d = train_model(small_table, t.train, t.config, False, val_indices=t.val)
-        np.testing.assert_array_equal(d.predict(small_table, t.test)["eps_mean"], a)
+        np.testing.assert_array_equal(
+            d.predict(small_table, t.test)["eps_mean"], s["pred"]["eps_mean"]
+        )
+        # the kept model, rebuilt in the parent from the worker's plain state, predicts
+        # the same to float rounding: its parameters are fresh tensors, and oneDNN may
+        # pick another kernel for another memory layout (seen: 1 of 24 values off by
+        # 1e-8 relative on a 2-core AMX machine)
+        a = p["result"].predict(small_table, np.arange(72, 96))["eps_mean"]
+        np.testing.assert_allclose(a, s["pred"]["eps_mean"], rtol=1e-6, atol=0)
     labels = {e["label"] for e in events}
     assert labels == {"t0", "t1", "t2"}
     assert sum(1 for e in events if e.get("done")) == 3

@@ -47,8 +47,14 @@ with offsets ``c = (1e-4, 1e-8)`` (about 1/200 of a typical mu_eps of 0.02 and o
 typical variance of 1e-6..1e-4, so zero labels stay finite without flattening the
 informative range) and ``m_k``, ``s_k`` the mean and standard deviation of
 ``log(y_k + c_k)`` over the *training* fold. The inverse is
-``y_k = max(exp(z_k s_k + m_k) - c_k, 0)``; all reported metrics (MAE of mu_eps and
-sigma^2_eps) are in original units after the inverse. Labels must be ``> -c_k``.
+``y_k = max(exp(clip(z_k, lo_k, hi_k) s_k + m_k) - c_k, 0)``, where ``[lo_k, hi_k]`` is
+the range of ``z_k`` over the training fold: a prediction is never outside the labels
+the model was trained on. (Without the clip, a CNN meeting features unlike any of its
+training fold -- an unseen object -- can extrapolate ``z`` far beyond it, and ``exp``
+turns that into an epsilon many times the largest training label: measured on the
+Barrett per-variation set with folds by object, one fold of the wedge CNN had an MAE 4x
+the constant predictor's.) All reported metrics (MAE of mu_eps and sigma^2_eps) are in
+original units after the inverse. Labels must be ``> -c_k``.
 Classification labels are ``success`` when the table has it, else
 ``eps_mean > 0.002`` (the paper's epsilon threshold, IV-B / V-B.1).
 """
@@ -369,14 +375,18 @@ def success_labels(table, indices, threshold: float = SUCCESS_THRESHOLD) -> np.n
 class LabelTransform:
     """Log-normalisation of regression labels (see the module docstring).
 
-    ``offsets``, ``mean``, ``std`` have one entry per output (mu_eps, sigma^2_eps).
-    ``kind="identity"`` is used for classification (no transform).
+    ``offsets``, ``mean``, ``std`` have one entry per output (mu_eps, sigma^2_eps);
+    ``lo``, ``hi`` (same length, or empty: no clip, transforms saved before the clip
+    existed) the range of the normalised training labels, to which :meth:`inverse`
+    clips. ``kind="identity"`` is used for classification (no transform).
     """
 
     kind: str = "log"
     offsets: tuple = LABEL_OFFSETS
     mean: tuple = field(default_factory=lambda: (0.0, 0.0))
     std: tuple = field(default_factory=lambda: (1.0, 1.0))
+    lo: tuple = ()
+    hi: tuple = ()
 
     @classmethod
     def fit(cls, y, offsets=LABEL_OFFSETS) -> LabelTransform:
@@ -389,8 +399,15 @@ class LabelTransform:
         ly = np.log(y + c)
         std = ly.std(axis=0)
         std = np.where(std > 1e-12, std, 1.0)
+        mean = ly.mean(0)
+        z = (ly - mean) / std
         return cls(
-            "log", tuple(map(float, c)), tuple(map(float, ly.mean(0))), tuple(map(float, std))
+            "log",
+            tuple(map(float, c)),
+            tuple(map(float, mean)),
+            tuple(map(float, std)),
+            tuple(map(float, z.min(0))),
+            tuple(map(float, z.max(0))),
         )
 
     @classmethod
@@ -417,10 +434,13 @@ class LabelTransform:
         return (np.log(y + c) - np.asarray(self.mean)) / np.asarray(self.std)
 
     def inverse(self, z) -> np.ndarray:
-        """Normalised ``(N, k)`` -> original units ``(N, k)`` float64 (clipped at 0)."""
+        """Normalised ``(N, k)`` -> original units ``(N, k)`` float64: ``z`` clipped to the
+        training range (``lo``, ``hi``, when set), the result clipped at 0."""
         z = np.asarray(z, dtype=np.float64)
         if self.kind == "identity":
             return z
+        if self.lo:
+            z = np.clip(z, np.asarray(self.lo), np.asarray(self.hi))
         y = np.exp(z * np.asarray(self.std) + np.asarray(self.mean)) - np.asarray(self.offsets)
         return np.maximum(y, 0.0)
 
@@ -430,13 +450,18 @@ class LabelTransform:
             "offsets": [float(v) for v in self.offsets],
             "mean": [float(v) for v in self.mean],
             "std": [float(v) for v in self.std],
+            "lo": [float(v) for v in self.lo],
+            "hi": [float(v) for v in self.hi],
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> LabelTransform:
         if d.get("kind") not in ("log", "identity"):
             raise DatasetError(f"unknown label transform kind {d.get('kind')!r}")
-        return cls(d["kind"], tuple(d["offsets"]), tuple(d["mean"]), tuple(d["std"]))
+        lo, hi = tuple(d.get("lo", ())), tuple(d.get("hi", ()))
+        if len(lo) != len(hi) or (lo and len(lo) != len(d["offsets"])):
+            raise DatasetError(f"label transform range lo={lo} hi={hi} does not fit its offsets")
+        return cls(d["kind"], tuple(d["offsets"]), tuple(d["mean"]), tuple(d["std"]), lo, hi)
 
 
 # ---------------------------------------------------------------------- synthetic

@@ -260,18 +260,21 @@ class TrainResult:
 
     def predict(self, table, indices=None, batch_size: int | None = None) -> dict:
         """Predictions for rows ``indices`` of ``table`` (all rows by default), see
-        :func:`predict_arrays`."""
+        :func:`predict_arrays`; run under the training's torch settings
+        (:func:`torch_session`: its thread count), so that the same model predicts the
+        same bits whichever process or thread count calls it."""
         if indices is None:
             indices = np.arange(table_len(table))
         X = input_tensor(table, indices, self.config, self.feature_norm)
-        return predict_arrays(
-            self.model,
-            X,
-            self.label_transform,
-            self.config.task,
-            batch_size,
-            precision=self.config.precision,
-        )
+        with torch_session(self.config):
+            return predict_arrays(
+                self.model,
+                X,
+                self.label_transform,
+                self.config.task,
+                batch_size,
+                precision=self.config.precision,
+            )
 
 
 # ----------------------------------------------------------------- helpers
