@@ -361,6 +361,8 @@ def expected_epsilon(
                 center=obj.center_of_mass,
                 torque_scale=scale,
                 n_threads=n_threads,
+                contact=settings.contact,
+                hand=hand,
                 **settings.as_kwargs(),
             )
             values[s:e] = [r.value for r in eps]

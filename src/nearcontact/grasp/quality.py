@@ -166,6 +166,11 @@ from .hull import (
     separated,
 )
 from .materials import DEFAULT_MU
+from .wrench_sets import contact_wrench_sets as _contact_wrench_sets
+from .wrench_sets import default_torsional_mu as _default_torsional_mu
+from .wrench_sets import mixed_wrench_sets as _mixed_wrench_sets
+from .wrench_sets import per_contact as _per_contact
+from .wrench_sets import tangents_graspit as _tangents_graspit  # noqa: F401 (tests)
 
 __all__ = [
     "EpsilonResult",
@@ -195,8 +200,6 @@ REASONS: dict[str, str] = {
 FC_TOL: float = 1e-12
 #: Relative tolerance of the active-set certificate (facet violation, times max|w|).
 CERT_TOL: float = 1e-13
-#: Contact patch radius behind the default torsional coefficients (metres).
-SOFT_PATCH_RADIUS: float = 0.005
 
 _log = logging.getLogger(__name__)
 
@@ -273,6 +276,8 @@ class EpsilonSettings:
     convention : 'graspit' or 'dexnet'
     failure_value : float
         ``value`` without force closure (0; GraspIt: -1).
+    contact : 'hard', 'soft' or 'auto'
+        Contact model (:mod:`nearcontact.grasp.contact_model`; default ``'hard'``).
     """
 
     mu: float = DEFAULT_MU
@@ -280,8 +285,12 @@ class EpsilonSettings:
     norm: str = "L1"
     convention: str = "graspit"
     failure_value: float = 0.0
+    contact: str = "hard"
 
     def __post_init__(self):
+        from .contact_model import check_contact_model
+
+        check_contact_model(self.contact)
         _check_scalar("mu", self.mu, minimum=0.0)
         _check_n_edges(self.n_edges)
         _check_norm(self.norm)
@@ -289,9 +298,9 @@ class EpsilonSettings:
         _check_scalar("failure_value", self.failure_value)
 
     def as_kwargs(self) -> dict:
-        """``{name: value}`` of every field: keywords of :func:`epsilon` /
-        :func:`epsilon_batch`."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """``{name: value}`` of every field but ``contact``: keywords of :func:`epsilon` /
+        :func:`epsilon_batch` (which takes ``contact`` and the hand besides)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "contact"}
 
 
 # ---------------------------------------------------------------------------
@@ -348,89 +357,6 @@ def dexnet_torque_scale(mesh_or_vertices) -> float:
             "scale needs a mesh around its origin"
         )
     return 1.0 / m
-
-
-# ---------------------------------------------------------------------------
-# wrenches
-# ---------------------------------------------------------------------------
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis, broadcasting (np.cross is slow for small arrays)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _tangents_graspit(n: np.ndarray):
-    # n x e_x = (0, n_z, -n_y); n x e_z = (n_y, -n_x, 0) when n is parallel to x
-    t1 = np.zeros_like(n)
-    t1[:, 1] = n[:, 2]
-    t1[:, 2] = -n[:, 1]
-    par = np.abs(n[:, 0]) > 1.0 - 1e-12
-    if par.any():
-        t1[par] = np.stack([n[par, 1], -n[par, 0], np.zeros(int(par.sum()))], axis=1)
-    t1 /= np.sqrt(np.einsum("ij,ij->i", t1, t1))[:, None]
-    return t1, _cross(n, t1)
-
-
-def _tangents_dexnet(n: np.ndarray):
-    u, _, _ = np.linalg.svd(n[:, :, None])
-    return u[:, :, 1].copy(), u[:, :, 2].copy()
-
-
-def _tangents_given(n: np.ndarray, tangents) -> tuple[np.ndarray, np.ndarray]:
-    t = as_points(tangents, "tangents")
-    if t.shape != n.shape:
-        raise GraspInputError(f"tangents must have shape {n.shape} like normals, got {t.shape}")
-    t = t - np.einsum("ij,ij->i", t, n)[:, None] * n
-    length = np.linalg.norm(t, axis=1)
-    bad = np.flatnonzero(length < 1e-9)
-    if bad.size:
-        raise GraspInputError(f"tangents[{bad[0]}] is parallel to normals[{bad[0]}]")
-    t1 = t / length[:, None]
-    return t1, _cross(n, t1)
-
-
-def _contact_wrench_sets(
-    p, n, center, torque_scale, mu, n_edges, convention, soft, torsional_mu, tangents
-):
-    """Per-contact wrench sets, (n_contacts, m, 6)."""
-    if tangents is not None:
-        t1, t2 = _tangents_given(n, tangents)
-    elif convention == "graspit":
-        t1, t2 = _tangents_graspit(n)
-    else:
-        t1, t2 = _tangents_dexnet(n)
-    r = p - center
-    if mu == 0.0:
-        dirs = np.zeros((1, 2))
-        fric = np.zeros(1)
-        tors = np.zeros(1)
-    else:
-        th = 2.0 * np.pi * np.arange(n_edges) / n_edges
-        dirs = np.stack([np.cos(th), np.sin(th)], axis=1)
-        fric = np.full(n_edges, mu)
-        tors = np.zeros(n_edges)
-    if soft and convention == "graspit" and torsional_mu > 0:
-        m = max(3, int(round(5 * n_edges / 8)))
-        extra_d, extra_f, extra_t = [], [], []
-        for phi, count in ((np.pi / 2, 1), (np.pi / 4, m), (-np.pi / 4, m), (-np.pi / 2, 1)):
-            th = 2.0 * np.pi * np.arange(count) / count
-            extra_d.append(np.stack([np.cos(th), np.sin(th)], axis=1))
-            extra_f.append(np.full(count, mu * np.cos(phi)))
-            extra_t.append(np.full(count, torsional_mu * np.sin(phi)))
-        dirs = np.concatenate([dirs] + extra_d)
-        fric = np.concatenate([fric] + extra_f)
-        tors = np.concatenate([tors] + extra_t)
-    c = dirs[:, 0, None, None] * t1[None] + dirs[:, 1, None, None] * t2[None]  # (m, n, 3)
-    f = n[None] + fric[:, None, None] * c
-    tq = (_cross(r[None], f) + tors[:, None, None] * n[None]) * torque_scale
-    w = np.concatenate([f, tq], axis=2).transpose(1, 0, 2)  # (n, m, 6)
-    if soft and convention == "dexnet" and torsional_mu > 0:
-        pure = np.zeros((len(n), 2, 6))
-        pure[:, 0, 3:] = torsional_mu * torque_scale * n
-        pure[:, 1, 3:] = -torsional_mu * torque_scale * n
-        w = np.concatenate([w, pure], axis=1)
-    return np.ascontiguousarray(w)
 
 
 def _decide(W, *, n_contacts, failure_value, with_volume, norm, convention, min_points=7):
@@ -572,10 +498,7 @@ def _prepare(
     convention = _check_convention(convention)
     failure_value = _check_scalar("failure_value", failure_value)
     if torsional_mu is None:
-        if convention == "graspit":
-            torsional_mu = mu * 8.0 * SOFT_PATCH_RADIUS / 15.0
-        else:
-            torsional_mu = math.pi * SOFT_PATCH_RADIUS**2 * mu
+        torsional_mu = _default_torsional_mu(mu, convention)
     torsional_mu = _check_scalar("torsional_mu", torsional_mu, minimum=0.0)
     return (
         p,
@@ -728,19 +651,23 @@ def epsilon(
     torque_scale : float > 0, 1 / metres
         Torque multiplier; GraspIt: ``1 / maxRadius`` (:func:`graspit_torque_scale`),
         Dex-Net: :func:`dexnet_torque_scale`.
-    mu : float >= 0
+    mu : float >= 0, or (n,) float
         Friction coefficient (default 0.4, GraspIt's wood-on-wood; see
-        :mod:`nearcontact.grasp.materials`).
+        :mod:`nearcontact.grasp.materials`); an array gives each contact its own
+        (GraspIt: the static coefficient of the two bodies' materials).
     n_edges : int >= 3
         Friction cone edges ``K`` (GraspIt: 8).
     norm : 'L1' (default) or 'Linf'
         GWS type: hull of the union, or of the Minkowski sum of the contact sets.
     convention : 'graspit' (default) or 'dexnet'
         Tangent rule and soft-finger model (module docstring).
-    soft : bool
-        Soft-finger contacts (torsional friction about the normal).
-    torsional_mu : float >= 0, optional
-        Soft-finger torsion coefficient (metres); default per convention.
+    soft : bool, or (n,) bool
+        Soft-finger contacts (torsional friction about the normal); an array marks each
+        contact (GraspIt: ``SoftContact`` where a body is elastic, a point contact
+        elsewhere).
+    torsional_mu : float >= 0, or (n,) float, optional
+        Soft-finger torsion coefficient (metres); default (None, or NaN entries) per
+        convention from each contact's ``mu``.
     failure_value : float
         ``value`` without force closure (0; GraspIt: -1).
     tangents : (n, 3) float, optional
@@ -753,33 +680,53 @@ def epsilon(
     -------
     EpsilonResult
     """
+    mixed = not (np.ndim(mu) == 0 and np.ndim(soft) == 0 and np.ndim(torsional_mu) == 0)
     prep = _prepare(
         points,
         normals,
         center,
         torque_scale,
-        mu,
+        float(np.max(mu, initial=0.0)) if mixed else mu,
         n_edges,
         norm,
         convention,
-        soft,
-        torsional_mu,
+        False if mixed else soft,
+        0.0 if mixed else torsional_mu,
         failure_value,
         tangents,
     )
-    p, n, c, ts, mu, n_edges, norm, convention, soft, tmu, failure_value, n_contacts = prep
+    p, n, c, ts, mu_s, n_edges, norm, convention, soft_s, tmu, failure_value, n_contacts = prep
     if n_contacts == 0:
         return _gws_epsilon([], 0, norm, convention, failure_value, with_volume)
-    W = _contact_wrench_sets(p, n, c, ts, mu, n_edges, convention, soft, tmu, tangents)
+    if mixed:
+        per = _per_contact(mu, soft, torsional_mu, n_contacts)
+        sets = _mixed_wrench_sets(prep, per, tangents)
+        return _gws_epsilon(
+            sets,
+            n_contacts,
+            norm,
+            convention,
+            failure_value,
+            with_volume,
+            dedupe=bool(np.any(per[0] == 0.0)),
+        )
+    W = _contact_wrench_sets(p, n, c, ts, mu_s, n_edges, convention, soft_s, tmu, tangents)
     # cone edges of one contact are distinct for mu > 0; duplicates then only come from
     # coincident contacts, which qhull tolerates, so deduplicate only the mu = 0 case
     return _gws_epsilon(
-        list(W), n_contacts, norm, convention, failure_value, with_volume, dedupe=mu == 0.0
+        list(W), n_contacts, norm, convention, failure_value, with_volume, dedupe=mu_s == 0.0
     )
 
 
 def epsilon_batch(
-    contact_sets, *, center, torque_scale, n_threads: int = 1, **kwargs
+    contact_sets,
+    *,
+    center,
+    torque_scale,
+    n_threads: int = 1,
+    contact: str = "hard",
+    hand=None,
+    **kwargs,
 ) -> list[EpsilonResult]:
     """:func:`epsilon` over many grasps of one object.
 
@@ -791,6 +738,12 @@ def epsilon_batch(
         Shared by all grasps (one object).
     n_threads : int
         Worker threads; qhull releases the GIL, so 2 threads use 2 cores.
+    contact : 'hard' (default), 'soft' or 'auto'
+        Contact model (:mod:`nearcontact.grasp.contact_model`): ``'auto'`` takes each
+        contact's friction and soft-finger torsion from its link's declaration in
+        ``hand`` (needs Contacts entries); ``'soft'`` is ``soft=True``.
+    hand : HandModel, optional
+        The hand that made the contacts (needed for ``'auto'``).
     **kwargs
         Any other :func:`epsilon` keyword (``mu``, ``norm``, ``failure_value``, ...).
 
@@ -798,10 +751,22 @@ def epsilon_batch(
     -------
     list of EpsilonResult, in input order.
     """
+    from .contact_model import check_contact_model, contact_parameters, declares_contacts
+
+    contact = check_contact_model(contact)
+    per_link = contact == "auto" and hand is not None and declares_contacts(hand)
+    if contact == "auto" and hand is None:
+        raise GraspError("epsilon_batch: contact='auto' needs the hand")
+    if contact == "soft":
+        kwargs["soft"] = True
+    mu = kwargs.pop("mu", DEFAULT_MU)
     items = []
     for i, item in enumerate(contact_sets):
         if isinstance(item, Contacts):
-            items.append((item.points, item.normals))
+            extra = contact_parameters(hand, item, model="auto", mu=mu) if per_link else {"mu": mu}
+            items.append((item.points, item.normals, extra))
+        elif per_link:
+            raise GraspError(f"contact_sets[{i}]: contact='auto' needs Contacts (their links)")
         else:
             try:
                 pts, nrm = item
@@ -809,10 +774,10 @@ def epsilon_batch(
                 raise GraspError(
                     f"contact_sets[{i}] must be a Contacts or a (points, normals) pair"
                 ) from exc
-            items.append((pts, nrm))
+            items.append((pts, nrm, {"mu": mu}))
 
     def one(pn):
-        return epsilon(pn[0], pn[1], center=center, torque_scale=torque_scale, **kwargs)
+        return epsilon(pn[0], pn[1], center=center, torque_scale=torque_scale, **pn[2], **kwargs)
 
     n_threads = int(n_threads)
     if n_threads <= 1 or len(items) < 2:

@@ -51,6 +51,19 @@ def hand_names() -> list[str]:
     return sorted(_BUILTINS)
 
 
+def builtin_declares_contacts(name: str) -> bool:
+    """True if built-in hand ``name`` declares contact materials on its links (the ``auto``
+    contact model of the epsilon label then differs from ``hard``); without building it
+    (the library module's ``DECLARES_CONTACT_MATERIALS``)."""
+    if name not in _BUILTINS:
+        raise HandModelError(
+            f"unknown built-in hand '{name}' (built-ins: {', '.join(hand_names())})"
+        )
+    return bool(
+        getattr(importlib.import_module(_BUILTINS[name]), "DECLARES_CONTACT_MATERIALS", False)
+    )
+
+
 def builtin_grid_spec(name: str) -> Path:
     """Path of the grid spec TOML shipped with built-in hand ``name``."""
     if name not in _BUILTINS:
@@ -215,4 +228,11 @@ def _settle_closing(raw: HandModel, fmt: str, closing: str, overrides):
     return apply_closing(raw, sem, keep_open=keep_open), sem
 
 
-__all__ = ["LoadedHand", "builtin_grid_spec", "hand_names", "load_hand", "load_hand_report"]
+__all__ = [
+    "LoadedHand",
+    "builtin_declares_contacts",
+    "builtin_grid_spec",
+    "hand_names",
+    "load_hand",
+    "load_hand_report",
+]

@@ -46,6 +46,7 @@ Frames
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -126,16 +127,31 @@ class Link:
     parent_joint : str or None
         Name of the joint whose child this link is (``None`` for the root). The
         :class:`HandModel` fills it in from the joints when left ``None``.
+    material : str or None
+        GraspIt! material of the link body (``<material>`` of its body file; one of
+        :data:`nearcontact.grasp.materials.MATERIALS`), or ``None``: undeclared. Used by
+        the ``auto`` contact model of the epsilon label (:mod:`nearcontact.grasp.contact_model`).
+    youngs : float or None
+        Young's modulus of the link body, Pa (GraspIt!'s ``<youngs>``): the body is
+        elastic and its contacts are soft-finger contacts in the ``auto`` contact model.
     """
 
     name: str
     mesh: object | None = None
     parent_joint: str | None = None
+    material: str | None = None
+    youngs: float | None = None
+
+    def __post_init__(self):
+        if self.youngs is not None and not (float(self.youngs) > 0 and np.isfinite(self.youngs)):
+            raise HandModelError(f"link {self.name!r}: youngs must be > 0 Pa, got {self.youngs!r}")
 
     def __eq__(self, other):
         if not isinstance(other, Link):
             return NotImplemented
         if self.name != other.name or self.parent_joint != other.parent_joint:
+            return False
+        if (self.material, self.youngs) != (other.material, other.youngs):
             return False
         if self.mesh is None or other.mesh is None:
             return self.mesh is other.mesh
@@ -294,7 +310,7 @@ class HandModel:
         self._links = tuple(
             lk
             if lk.parent_joint is not None or i not in ja.parent_joint_of
-            else Link(lk.name, lk.mesh, joints[ja.parent_joint_of[i]].name)
+            else dataclasses.replace(lk, parent_joint=joints[ja.parent_joint_of[i]].name)
             for i, lk in enumerate(links)
         )
         self._joints = tuple(joints)

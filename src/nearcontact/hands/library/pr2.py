@@ -25,6 +25,11 @@ Link frames
 
 Open configuration: ``[0.09]`` (fully open).
 
+Materials (GraspIt!'s PR2 body files, used by the ``auto`` contact model of the epsilon
+label, :mod:`nearcontact.grasp.contact_model`)
+    pads ``rubber`` with Young's modulus 1.5 MPa (elastic: soft-finger contacts, friction
+    1.0 against wood); palm and finger bars ``plastic`` (point contacts, 0.4 against wood).
+
 Grids (``pr2_grids.toml``): 2, 20 x 20, one on each pad's contact face; they face each
 other.
 """
@@ -40,6 +45,12 @@ from ._util import box, grid_spec_path, rotate, translate
 
 MAX_GAP = 0.09
 PAD_HEIGHT = 0.075  #: pad centre above the palm face (m)
+#: Young's modulus of the rubber pads (Pa): GraspIt!'s PR2 fingertip body files
+#: (``models/robots/pr2_gripper/iv/2010/finger_tip_l.xml``: ``<material>rubber``,
+#: ``<youngs>1500000``), which make its pad contacts soft-finger contacts.
+PAD_YOUNGS = 1.5e6
+#: The links declare materials (``hands.loading.builtin_declares_contacts``).
+DECLARES_CONTACT_MATERIALS = True
 
 
 def build(grids=None) -> HandModel:
@@ -47,11 +58,11 @@ def build(grids=None) -> HandModel:
     finger = box([-0.010, 0.006, 0.0], [0.010, 0.016, 0.095])
     pad = box([-0.011, 0.0, -0.015], [0.011, 0.006, 0.015])
     links = [
-        Link("palm", box([-0.020, -0.060, -0.050], [0.020, 0.060, 0.0])),
-        Link("l_finger", finger.copy()),
-        Link("l_finger_pad", pad.copy()),
-        Link("r_finger", finger.copy()),
-        Link("r_finger_pad", pad.copy()),
+        Link("palm", box([-0.020, -0.060, -0.050], [0.020, 0.060, 0.0]), material="plastic"),
+        Link("l_finger", finger.copy(), material="plastic"),
+        Link("l_finger_pad", pad.copy(), material="rubber", youngs=PAD_YOUNGS),
+        Link("r_finger", finger.copy(), material="plastic"),
+        Link("r_finger_pad", pad.copy(), material="rubber", youngs=PAD_YOUNGS),
     ]
     joints = []
     for side, origin in (("l", np.eye(4)), ("r", rotate([0, 0, 1], math.pi))):
