@@ -109,7 +109,7 @@ def test_stored_sample_matches_single_grasp_pipeline(reference):
     hand = nc.load_hand("pr2")
     obj = nc.prepare_object(t["object"][i], hand_span=hand.span)
     res = nc.close_hand(hand, obj, t["T_object_hand"][i][None], t["q0"][i][None])
-    eps, _ = _epsilon_values(res.contacts, obj, cfg["label"])
+    eps, _ = _epsilon_values(res.contacts, obj, cfg["label"], hand)
     np.testing.assert_allclose(eps[0], t["eps"][i], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(res.near_contact_q[0], t["q"][i], atol=1e-12)
     sdf = nc.signed_distance_feature(hand, obj.sdf, t["T_object_hand"][i], t["q"][i])

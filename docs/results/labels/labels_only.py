@@ -31,7 +31,7 @@ def one(args):
             T, q = T[keep], q[keep]
         for s in range(0, len(T), 256):
             res = G._close(hand, obj, T[s:s+256], q[s:s+256], trajectory=False)
-            e, r = G._epsilon_values(res.contacts, obj, cfg["label"])
+            e, r = G._epsilon_values(res.contacts, obj, cfg["label"], hand)
             eps_all.append(e); rs_all += r
     return hcfg["name"], ocfg["name"], np.concatenate(eps_all).tolist(), rs_all
 

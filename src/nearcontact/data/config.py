@@ -37,6 +37,8 @@ APPROACHES = ("top", "side", "bottom", "random")
 #: ``grasps.source``: sampled nominal grasps, or the paper's IV-B.2 set (``paper_grasp_set``)
 GRASP_SOURCES = ("nominal", "paper_set")
 COMPRESSIONS = ("gzip", "lzf", "none")
+#: ``label.contact`` (``nearcontact.grasp.contact_model``)
+CONTACT_MODELS = ("hard", "soft", "auto")
 
 # ----------------------------------------------------------------------------- schema
 # A small schema language (kept as plain dicts so it can be printed and documented):
@@ -169,6 +171,8 @@ SCHEMA = {
                 "n_edges": _num("int", 8, 3),
                 "norm": {"type": "str", "default": "L1", "choices": NORMS},
                 "failure_value": _num("float", None, nullable=True),
+                # normalised away where it gives the labels of before (_check_contact)
+                "contact": {"type": "str", "default": "auto", "choices": CONTACT_MODELS},
             },
         },
         "shard": {
@@ -371,12 +375,38 @@ def _check_objects(cfg: dict, base: Path | None, problems: list[str]) -> None:
         seen.add(o.get("name"))
 
 
+def _declares_contacts(hand_entry: dict) -> bool:
+    """Whether a hand entry's model declares contact materials (built-ins say so without
+    being built; the file loaders declare none)."""
+    if hand_entry.get("path") or hand_entry.get("name") not in BUILTIN_HANDS:
+        return False
+    try:
+        from ..hands.loading import builtin_declares_contacts
+    except ImportError:
+        return False
+    return builtin_declares_contacts(hand_entry["name"])
+
+
+def _check_contact(cfg: dict) -> None:
+    """Drop ``label.contact`` where the labels are those of configs without it: ``hard``, or
+    ``auto`` when no hand declares contact materials (so their hashes hold)."""
+    lab = cfg["label"]
+    contact = lab.get("contact", "hard")
+    if contact == "auto" and not any(
+        _declares_contacts(h) for h in cfg["hands"] if isinstance(h, dict)
+    ):
+        contact = "hard"
+    if contact == "hard":
+        lab.pop("contact", None)
+
+
 def _check_semantics(cfg: dict, base: Path | None, problems: list[str]) -> None:
     _check_hands(cfg, base, problems)
     _check_objects(cfg, base, problems)
     lab = cfg["label"]
     if lab["failure_value"] is None:
         lab["failure_value"] = 0.0
+    _check_contact(cfg)
     feats = cfg["features"]
     if not (feats["sdf"] or feats["wedge"]):
         problems.append("features: enable at least one of sdf, wedge")

@@ -192,8 +192,9 @@ def perturbations(noise, hand, T, q0, k: int, rng) -> tuple[np.ndarray, np.ndarr
     return np.array(Ts), np.array(qs)
 
 
-def _epsilon_values(contacts, obj, lab: dict) -> tuple[np.ndarray, list[str]]:
-    """Epsilon and reason of each grasp's contacts (label settings ``lab``)."""
+def _epsilon_values(contacts, obj, lab: dict, hand=None) -> tuple[np.ndarray, list[str]]:
+    """Epsilon and reason of each grasp's contacts (label settings ``lab``; ``hand`` made
+    them: its link declarations under ``label.contact: auto``)."""
     from ..grasp.quality import dexnet_torque_scale, epsilon_batch, graspit_torque_scale
 
     if lab["convention"] == "graspit":
@@ -205,6 +206,8 @@ def _epsilon_values(contacts, obj, lab: dict) -> tuple[np.ndarray, list[str]]:
         center=obj.center_of_mass,
         torque_scale=torque_scale,
         n_threads=1,
+        contact=lab.get("contact", "hard"),  # absent: normalised away (data.config)
+        hand=hand,
         mu=lab["mu"],
         n_edges=lab["n_edges"],
         norm=lab["norm"],
@@ -270,7 +273,7 @@ def grasp_samples(cfg: dict, hand, obj, hcfg: dict, T0, q00, rng, batch: int):
     all_eps = []
     for a, b, T, q0 in variation_batches(noise, T0, q00, rng, hand.dof_limits, batch):
         res = _close(hand, obj, T, q0, trajectory=cfg["features"]["temporal"])
-        eps, reasons = _epsilon_values(res.contacts, obj, lab)
+        eps, reasons = _epsilon_values(res.contacts, obj, lab, hand)
         q_near = np.asarray(res.near_contact_q, dtype=np.float64)
         cols = feature_columns(hand, obj, T, q_near, res, cfg["features"])
         cols.update(
@@ -290,7 +293,7 @@ def grasp_samples(cfg: dict, hand, obj, hcfg: dict, T0, q00, rng, batch: int):
                 qs.append(qk)
             k = lab["k"]
             res_k = _close(hand, obj, np.concatenate(Ts), np.concatenate(qs), trajectory=False)
-            eps_k = _epsilon_values(res_k.contacts, obj, lab)[0].reshape(b - a, k)
+            eps_k = _epsilon_values(res_k.contacts, obj, lab, hand)[0].reshape(b - a, k)
             cols["eps_mean"] = eps_k.mean(axis=1)
             cols["eps_var"] = eps_k.var(axis=1)
         all_eps.append(eps)

@@ -145,8 +145,8 @@ def hand_fingerprint(hand) -> dict:
     """``{"model": sha256, "links": {link: sha256}}`` of a loaded :class:`HandModel`.
 
     Per link: its mesh (vertices float64, faces int64), its parent joint (type,
-    parent, origin, axis, limits, DOF, coupling) and its grids (points, normals,
-    valid); ``model`` adds the DOF limits, velocities, breakaway and ``T_hand_root`` (and
+    parent, origin, axis, limits, DOF, coupling), its grids (points, normals,
+    valid) and its declared contact material and Young's modulus (where declared); ``model`` adds the DOF limits, velocities, breakaway and ``T_hand_root`` (and
     the ``grasp_center`` where it is not the origin, so other hands keep their digest).
     """
     joints = {j.child: j for j in hand.joints}
@@ -167,6 +167,8 @@ def hand_fingerprint(hand) -> dict:
             parts.append(np.array([j.lower, j.upper, j.dof, j.multiplier, j.offset], float))
         for g in grids.get(lk.name, []):
             parts += [g.name, g.points, g.normals, np.asarray(g.valid, dtype=bool)]
+        if lk.material is not None or lk.youngs is not None:  # undeclared: digest as before
+            parts += [f"material={lk.material}", f"youngs={lk.youngs}"]
         links[lk.name] = _digest(*parts)
     center = np.asarray(getattr(hand, "grasp_center", np.zeros(3)), float)
     model = _digest(
