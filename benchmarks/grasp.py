@@ -12,6 +12,11 @@ Sections (one function each; ``main`` runs them and prints one JSON document):
   relative (force closure) and on the force-closure decision. Figures are given for
   all grasps and for the force-closure ones only (no early exit helps those).
 
+* ``bench_contact_models`` -- the cost of the label's contact models on the same box
+  grasps (3 / 6 / 12 contacts): ms per :func:`~nearcontact.grasp.quality.epsilon` with
+  hard contacts at mu 0.4 (the reference, same run), all soft at 0.4, and per contact
+  (the ``auto`` model of the PR2: half the contacts soft at mu 1.0, half hard at 0.4);
+  medians of interleaved repeats and the ratio to hard.
 * ``bench_autograsp`` -- batched Barrett auto-grasp throughput (closings/s).
 * ``bench_expected_epsilon`` -- expected epsilon over the paper's 1,430 variations.
 * ``reference`` (with ``--reference SRC``) -- ``bench_autograsp``'s closings/s of this
@@ -258,6 +263,43 @@ def bench_reference(src: str, rounds: int, quick: bool = False, seed: int = 0) -
     }
 
 
+def bench_contact_models(quick: bool = False, seed: int = 0) -> dict:
+    from nearcontact.grasp.contact_model import mattress_patch_radius
+    from nearcontact.grasp.quality import epsilon, graspit_torque_scale
+
+    corners = np.array(np.meshgrid(*[[-h, h] for h in HALF])).reshape(3, -1).T
+    kw = dict(center=np.zeros(3), torque_scale=graspit_torque_scale(corners, np.zeros(3)))
+    rng = np.random.default_rng(seed)
+    count, repeats = (10, 3) if quick else (30, 5)
+    tmu = 1.0 * 8 * mattress_patch_radius(1.5e6) / 15
+    results = {}
+    for n_contacts in (3, 6, 12):
+        pool = random_box_grasps(rng, n_contacts, count)
+        half = np.arange(n_contacts) % 2 == 0
+        models = {
+            "hard": {"mu": 0.4},
+            "soft": {"mu": 0.4, "soft": True},
+            "per_contact": {
+                "mu": np.where(half, 1.0, 0.4),
+                "soft": half,
+                "torsional_mu": np.where(half, tmu, 0.0),
+            },
+        }
+        times: dict[str, list] = {m: [] for m in models}
+        for extra in models.values():  # warm-up
+            epsilon(*pool[0], **kw, **extra)
+        for _ in range(repeats):  # interleaved
+            for m, extra in models.items():
+                times[m] += _time_set(lambda pn, e=extra: epsilon(pn[0], pn[1], **kw, **e), pool, 1)
+        med = {m: float(np.median(t)) for m, t in times.items()}
+        results[f"{n_contacts}_contacts"] = {
+            "grasps_timed": count,
+            **{f"{m}_ms": v for m, v in med.items()},
+            **{f"{m}_over_hard": med[m] / med["hard"] for m in ("soft", "per_contact")},
+        }
+    return {"method": "median of interleaved repeats, ms per call, same grasps", **results}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--autograsp-only"]:  # a child of --reference: one JSON line
@@ -280,6 +322,7 @@ def main(argv=None) -> int:
     report = {"benchmark": "grasp", "machine": machine()}
     if not args.only_reference:
         report["epsilon"] = bench_epsilon(quick=args.quick, seed=args.seed)
+        report["contact_models"] = bench_contact_models(quick=args.quick, seed=args.seed)
         report["autograsp"] = bench_autograsp(quick=args.quick, seed=args.seed)
         report["expected_epsilon"] = bench_expected_epsilon(quick=args.quick, seed=args.seed)
     if args.reference:

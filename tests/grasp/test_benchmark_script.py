@@ -22,6 +22,7 @@ def test_grasp_benchmark_quick_with_reference_runs():
     rec = json.loads(out)
     assert rec["machine"]["cpu_count"] >= 1
     assert rec["epsilon"]["3_contacts"]["decision_agrees"]
+    assert rec["contact_models"]["12_contacts"]["per_contact_over_hard"] > 0
     assert rec["autograsp"]["closings_per_s"] > 0
     ref = rec["reference"]
     assert ref["same_result"] and len(ref["modules"]) == 1  # the same tree on both sides
