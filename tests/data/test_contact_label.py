@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nearcontact.data.config import config_hash, validate_config
+from nearcontact.data.config import config_hash, load_config, validate_config
 from nearcontact.errors import ConfigError
 
 from ._util import shard_hashes, tiny
@@ -21,10 +21,13 @@ def test_contact_normalised_away_where_labels_are_unchanged():
     for c in ("hard", "auto"):
         assert config_hash(_cfg(["barrett", "shadow"], contact=c)) == config_hash(barrett)
     assert _cfg(["barrett"], contact="soft")["label"]["contact"] == "soft"
-    pr2 = _cfg(["pr2"])
+    assert "contact" not in _cfg(["pr2"])["label"]  # default hard: the label of before
+    pr2 = _cfg(["pr2"], contact="auto")
     assert pr2["label"]["contact"] == "auto"  # the PR2 declares rubber pads
-    assert "contact" not in _cfg(["pr2"], contact="hard")["label"]
-    assert config_hash(pr2) != config_hash(_cfg(["pr2"], contact="hard"))
+    assert config_hash(_cfg(["pr2"], contact="hard")) == config_hash(_cfg(["pr2"]))
+    assert config_hash(pr2) != config_hash(_cfg(["pr2"]))
+    paper = load_config("paper")  # the paper preset scores GraspIt!'s contact types
+    assert paper["label"]["contact"] == "auto"
     with pytest.raises(ConfigError, match="label.contact"):
         _cfg(["pr2"], contact="elastic")
 

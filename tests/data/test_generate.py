@@ -332,9 +332,9 @@ def test_per_variation_labels_and_optional_fields(tmp_path):
     for v in range(n):
         Tk, qk = perturbations(noise, hand, T_var[v], q_var[v], 3, rng)
         eps_k = [
-            _epsilon_values(nc.close_hand(hand, obj, Tk[j], qk[j]).contacts, obj, cfg["label"])[0][
-                0
-            ]
+            _epsilon_values(
+                nc.close_hand(hand, obj, Tk[j], qk[j]).contacts, obj, cfg["label"], hand
+            )[0][0]
             for j in range(3)
         ]
         np.testing.assert_allclose(t["eps_mean"][v], np.mean(eps_k), rtol=1e-9, atol=1e-12)

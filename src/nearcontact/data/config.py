@@ -172,7 +172,7 @@ SCHEMA = {
                 "norm": {"type": "str", "default": "L1", "choices": NORMS},
                 "failure_value": _num("float", None, nullable=True),
                 # normalised away where it gives the labels of before (_check_contact)
-                "contact": {"type": "str", "default": "auto", "choices": CONTACT_MODELS},
+                "contact": {"type": "str", "default": "hard", "choices": CONTACT_MODELS},
             },
         },
         "shard": {

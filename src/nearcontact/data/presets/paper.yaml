@@ -12,6 +12,8 @@ grasps: {per_object: 1}
 noise: {n_translations: 20, n_orientations: 64, n_joint: 150, sigma_rpy: 0.1, sigma_joint: 0.1,
         translation_sigma_fraction: 0.02}
 features: {sdf: true, wedge: true, orientation: false, n_rays: 30}
-label: {mode: per_family, k: 16, convention: graspit, mu: 0.4, n_edges: 8, norm: L1}
+# contact auto: GraspIt!'s contact types per link (the PR2's rubber pads are soft contacts
+# with rubber-on-wood friction; the Barrett and Shadow labels are those of contact hard)
+label: {mode: per_family, k: 16, convention: graspit, mu: 0.4, n_edges: 8, norm: L1, contact: auto}
 shard: {grasps: 1, batch: 64, compression: gzip}
 physics: {enabled: false}
