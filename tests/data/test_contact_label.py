@@ -52,3 +52,12 @@ def test_generated_labels_per_contact_model(tmp_path):
         np.testing.assert_array_equal(a[k][:], h[k][:])  # same variations, closings, features
     assert not np.array_equal(a["eps"][:], h["eps"][:])
     assert a["eps"][:].mean() > h["eps"][:].mean()
+
+
+def test_hand_fingerprint_reads_materials_only_for_auto():
+    import nearcontact as nc
+    from nearcontact.data.provenance import hand_fingerprint
+
+    pr2, barrett = nc.load_hand("pr2"), nc.load_hand("barrett")
+    assert hand_fingerprint(pr2, materials=True) != hand_fingerprint(pr2)
+    assert hand_fingerprint(barrett, materials=True) == hand_fingerprint(barrett)

@@ -141,13 +141,15 @@ def _digest(*arrays) -> str:
     return h.hexdigest()
 
 
-def hand_fingerprint(hand) -> dict:
+def hand_fingerprint(hand, *, materials: bool = False) -> dict:
     """``{"model": sha256, "links": {link: sha256}}`` of a loaded :class:`HandModel`.
 
     Per link: its mesh (vertices float64, faces int64), its parent joint (type,
     parent, origin, axis, limits, DOF, coupling), its grids (points, normals,
-    valid) and its declared contact material and Young's modulus (where declared); ``model`` adds the DOF limits, velocities, breakaway and ``T_hand_root`` (and
-    the ``grasp_center`` where it is not the origin, so other hands keep their digest).
+    valid) and, with ``materials`` (labels under ``label.contact: auto``, their only
+    reader), its declared contact material and Young's modulus where it declares them;
+    ``model`` adds the DOF limits, velocities, breakaway and ``T_hand_root`` (and the
+    ``grasp_center`` where it is not the origin, so other hands keep their digest).
     """
     joints = {j.child: j for j in hand.joints}
     grids: dict[str, list] = {}
@@ -167,7 +169,7 @@ def hand_fingerprint(hand) -> dict:
             parts.append(np.array([j.lower, j.upper, j.dof, j.multiplier, j.offset], float))
         for g in grids.get(lk.name, []):
             parts += [g.name, g.points, g.normals, np.asarray(g.valid, dtype=bool)]
-        if lk.material is not None or lk.youngs is not None:  # undeclared: digest as before
+        if materials and (lk.material is not None or lk.youngs is not None):
             parts += [f"material={lk.material}", f"youngs={lk.youngs}"]
         links[lk.name] = _digest(*parts)
     center = np.asarray(getattr(hand, "grasp_center", np.zeros(3)), float)
@@ -210,7 +212,8 @@ def inputs_record(cfg: dict, load_hand) -> dict:
             extra += mjcf_mesh_files(h["path"])
         for k, p in enumerate(sorted(set(extra) - known)):
             add(f"hands[{i}].files[{k}]", p)
-        hands[h["name"]] = hand_fingerprint(hand)
+        auto = cfg.get("label", {}).get("contact") == "auto"
+        hands[h["name"]] = hand_fingerprint(hand, materials=auto)
     for i, o in enumerate(cfg["objects"]):
         if o.get("path"):
             add(f"objects[{i}].path", o["path"])
