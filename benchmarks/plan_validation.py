@@ -98,96 +98,177 @@ def _truth_indices(order, n_truth: int, n_best: int = 10) -> np.ndarray:
     return np.asarray(head[:n_truth], dtype=np.int64)
 
 
+def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
+    """The plan's arrays (re-used from ``--cache`` when there: the search does not depend on
+    the physics, so a shake-only re-run need not re-plan)."""
+    import nearcontact as nc
+
+    path = (
+        Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}.npz" if args.cache else None
+    )
+    if path is not None and path.exists():
+        z = np.load(path, allow_pickle=False)
+        return {k: z[k] for k in z.files} | {"cached": True}
+    t0 = time.perf_counter()
+    plan = nc.plan_grasps(hand, obj, metric, args.budget, rng_seed, table=not args.no_table,
+                          rescore=0)  # fmt: skip
+    out = {
+        "T_object_hand": plan.T_object_hand,
+        "q0": plan.q0,
+        "score": plan.score,
+        "reason": plan.reason.astype(str),
+        "ranking": plan.ranking,
+        "rejected": np.array(json.dumps(plan.rejected())),
+        "seconds": np.array(time.perf_counter() - t0),
+    }
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **out)
+    return out | {"cached": False}
+
+
+def _shakes(hand, obj, T, q0, args, seed, support) -> dict:
+    """Exact-pose trial and ``--trials`` perturbed re-trials (seeds apart from the check's)."""
+    from nearcontact.plan.shake import shake_grasps
+
+    kw = {"support": support} | ({} if args.grip_force is None else {"grip_force": args.grip_force})
+    exact = shake_grasps(hand, obj.mesh, T, q0, trials=1, seed=seed, **kw)
+    out = {"held": exact["held"][:, 0].tolist(), "reasons": exact["reasons"][:, 0].tolist()}
+    if args.trials > 0:
+        noisy = shake_grasps(hand, obj.mesh, T, q0, trials=args.trials, seed=seed + 500_000,
+                             noise_xyz=args.noise_xyz, noise_rpy=args.noise_rpy, **kw)  # fmt: skip
+        out |= {"noisy_held": noisy["held"].tolist(), "noisy_reasons": noisy["reasons"].tolist()}
+    return out
+
+
 def validate_object(hand, name, metric, args, rng_seed: int) -> dict:
     import nearcontact as nc
     from nearcontact.plan.metrics import ExpectedEpsMetric, search_noise
-    from nearcontact.plan.shake import shake_grasps
+    from nearcontact.plan.shake import physics_check, shake_support
 
     obj = nc.prepare_object(name, hand_span=hand.span)
-    table_z = float(np.asarray(obj.mesh.vertices)[:, 2].min())
+    table_z = None if args.no_table else float(np.asarray(obj.mesh.vertices)[:, 2].min())
+    support = shake_support(table_z)
+    plan = _plan(hand, name, obj, metric, args, rng_seed)
+    T_all, q_all, score, ranking = plan["T_object_hand"], plan["q0"], plan["score"], plan["ranking"]
+    best = ranking[:10]
     t0 = time.perf_counter()
-    plan = nc.plan_grasps(hand, obj, metric, args.budget, rng_seed, table=True, rescore=0)
-    t_plan = time.perf_counter() - t0
-    best = plan.ranking[:10]
-    kw = {} if args.grip_force is None else {"grip_force": args.grip_force}
-    if args.trials > 1:
-        kw.update(noise_xyz=args.noise_xyz, noise_rpy=args.noise_rpy)
-    t0 = time.perf_counter()
-    planned = shake_grasps(hand, obj.mesh, plan.T_object_hand[best], plan.q0[best],
-                           trials=args.trials, seed=rng_seed, **kw)  # fmt: skip
+    planned = _shakes(hand, obj, T_all[best], q_all[best], args, rng_seed, support)
+    checked, check_info = None, None
+    if args.check_physics:  # the planner's physics check (plan_grasps physics_check=K)
+        order, frac, _, check_info = physics_check(
+            hand, obj, T_all, q_all, ranking, args.check_physics, trials=args.check_trials,
+            table_z=table_z, seed=rng_seed + 100_000,
+            **({} if args.grip_force is None else {"grip_force": args.grip_force}),
+        )  # fmt: skip
+        cb = order[:10]
+        checked = _shakes(hand, obj, T_all[cb], q_all[cb], args, rng_seed + 1, support)
+        checked |= {"index": cb.tolist(), "check_held": frac[cb].tolist(),
+                    "score": score[cb].tolist()}  # fmt: skip
     try:
         nom = nc.nominal_grasps(hand, obj, 10, rng_seed, approaches=("top", "side"),
                                 table_z=table_z)  # fmt: skip
     except nc.NearContactError as exc:  # recorded, not hidden: no random baseline
         print(f"{name}: no random nominal grasps ({exc})", file=sys.stderr)
         nom = nc.nominal_grasps(hand, obj, 0, rng_seed)
-    random = shake_grasps(hand, obj.mesh, nom.T_object_hand, nom.q0, trials=args.trials,
-                          seed=rng_seed, **kw)  # fmt: skip
+    random = _shakes(hand, obj, nom.T_object_hand, nom.q0, args, rng_seed + 2, support)
     t_shake = time.perf_counter() - t0
     random_score = _scores_of(hand, obj, metric, nom.T_object_hand, nom.q0)
-    idx = _truth_indices(plan.ranking, args.n_truth)
+    idx = _truth_indices(ranking, args.n_truth)
     t0 = time.perf_counter()
-    T_i, q_i = plan.T_object_hand[idx], plan.q0[idx]
+    T_i, q_i = T_all[idx], q_all[idx]
     truth = ExpectedEpsMetric(search_noise(hand, args.truth_variations)).score(hand, obj, T_i, q_i)
     proxy = ExpectedEpsMetric(search_noise(hand, 32)).score(hand, obj, T_i, q_i)
     t_truth = time.perf_counter() - t0
+    rate = lambda h: float(np.mean(h)) if np.size(h) else float("nan")  # noqa: E731
     return {
         "object": name,
         "unseen": name in UNSEEN or Path(name).stem in UNSEEN,
-        "n_candidates": plan.n_candidates,
-        "n_valid": int(np.sum(plan.reason == "ok")),
-        "rejected": plan.rejected(),
-        "planned_held": planned["held"].tolist(),
-        "planned_reasons": planned["reasons"].tolist(),
-        "planned_rate": planned["rate"],
-        "random_held": random["held"].tolist(),
-        "random_reasons": random["reasons"].tolist(),
-        "random_rate": random["rate"],
-        "planned_score": plan.score[best].tolist(),
+        "support": support,
+        "n_candidates": int(len(plan["reason"])),
+        "n_valid": int(np.sum(plan["reason"] == "ok")),
+        "rejected": json.loads(str(plan["rejected"])),
+        "plan_cached": plan["cached"],
+        "planned_held": planned["held"],
+        "planned_reasons": planned["reasons"],
+        "planned_rate": rate(planned["held"]),
+        "planned_noisy_held": planned.get("noisy_held", []),
+        "planned_noisy_reasons": planned.get("noisy_reasons", []),
+        "planned_noisy_rate": rate(planned.get("noisy_held", [])),
+        "checked": checked,
+        "check_info": check_info,
+        "checked_rate": rate(checked["held"]) if checked else float("nan"),
+        "checked_noisy_rate": rate(checked.get("noisy_held", [])) if checked else float("nan"),
+        "random_held": random["held"],
+        "random_reasons": random["reasons"],
+        "random_rate": rate(random["held"]),
+        "random_noisy_held": random.get("noisy_held", []),
+        "random_noisy_reasons": random.get("noisy_reasons", []),
+        "random_noisy_rate": rate(random.get("noisy_held", [])),
+        "planned_score": score[best].tolist(),
         "random_score": random_score.tolist(),
         "truth_index": idx.tolist(),
-        "truth_score": plan.score[idx].tolist(),
+        "truth_score": score[idx].tolist(),
         "truth_expected_eps": truth.value.tolist(),
         "truth_proxy32": proxy.value.tolist(),
         "truth_variations": int(search_noise(hand, args.truth_variations).n_variations),
-        "spearman_score_truth": _spearman(plan.score[idx], truth.value),
+        "spearman_score_truth": _spearman(score[idx], truth.value),
         "spearman_proxy32_truth": _spearman(proxy.value, truth.value),
-        "seconds": {"plan": t_plan, "shake": t_shake, "truth": t_truth},
+        "seconds": {"plan": float(plan["seconds"]), "shake": t_shake, "truth": t_truth},
     }
+
+
+def _frac(held) -> str:
+    return f"{int(np.sum(held))}/{int(np.size(held))}" if np.size(held) else "--"
 
 
 def _markdown(rows, summary, args) -> str:
     lines = [
         f"Metric `{args.metric_label}`, budget {args.budget} candidates per object, "
-        f"table-aware; {args.trials} shake trial(s) per grasp"
-        f"{'' if args.grip_force is None else f' at grip force {args.grip_force:g} N'}; truth = expected epsilon over "
-        f"{rows[0]['truth_variations'] if rows else '?'} variations of {args.n_truth} planned "
-        "candidates per object.",
+        f"{'without a table (free-floating object)' if args.no_table else 'table-aware'}; "
+        f"physics check of the {args.check_physics} best x {args.check_trials} trial(s); "
+        f"shaken: the exact pose once, plus {args.trials} perturbed re-trial(s) "
+        f"({args.noise_xyz * 1000:g} mm, {args.noise_rpy:g} rad, seeds apart from the check's)"
+        f"{'' if args.grip_force is None else f' at grip force {args.grip_force:g} N'}; truth = "
+        f"expected epsilon over {rows[0]['truth_variations'] if rows else '?'} variations of "
+        f"{args.n_truth} planned candidates per object.",
         "",
-        "| object | unseen | planned held | random held | Spearman(score, truth) | "
-        "Spearman(eps32, truth) | best truth eps |",
-        "|---|---|---|---|---|---|---|",
+        "| object | unseen | metric top 10, exact | perturbed | checked top 10, exact | "
+        "perturbed | random, exact | perturbed | Spearman(score, truth) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        c = r["checked"] or {}
         lines.append(
             f"| {Path(r['object']).stem} | {'yes' if r['unseen'] else ''} | "
-            f"{np.sum(r['planned_held'])}/{np.size(r['planned_held'])} | "
-            f"{np.sum(r['random_held'])}/{np.size(r['random_held'])} | "
-            f"{r['spearman_score_truth']:.2f} | {r['spearman_proxy32_truth']:.2f} | "
-            f"{max(r['truth_expected_eps'], default=float('nan')):.3f} |"
+            f"{_frac(r['planned_held'])} | {_frac(r['planned_noisy_held'])} | "
+            f"{_frac(c.get('held', []))} | {_frac(c.get('noisy_held', []))} | "
+            f"{_frac(r['random_held'])} | {_frac(r['random_noisy_held'])} | "
+            f"{r['spearman_score_truth']:.2f} |"
         )
     s = summary
     lines += [
         "",
-        f"All objects: planned {s['planned_rate']:.0%} held, random {s['random_rate']:.0%} "
-        f"(ratio {s['ratio']:.2f}x); paper objects {s['paper_planned_rate']:.0%} vs "
-        f"{s['paper_random_rate']:.0%}; unseen {s['unseen_planned_rate']:.0%} vs "
-        f"{s['unseen_random_rate']:.0%}. Pooled Spearman(score, truth) "
-        f"{s['spearman_pooled']:.2f} over {s['n_truth_total']} candidates "
-        f"(per-object mean {s['spearman_mean']:.2f}); AUC of the score for the shake outcome "
-        f"{s['auc_score_held']:.2f} over the {s['n_shaken']} shaken grasps; targets: planned >= 80 % "
-        f"({'met' if s['planned_rate'] >= 0.8 else 'not met'}), >= 2x random "
-        f"({'met' if s['ratio'] >= 2 else 'not met'}).",
+        "Held rates (all objects; paper objects; unseen):",
+        "",
+        "| grasps | exact pose | perturbed re-trials |",
+        "|---|---|---|",
+    ]
+    for key, label in (("planned", "metric top 10"), ("checked", "physics-checked top 10"),
+                       ("random", "random nominal")):  # fmt: skip
+        lines.append(
+            f"| {label} | {s[key + '_rate']:.0%}; {s['paper_' + key + '_rate']:.0%}; "
+            f"{s['unseen_' + key + '_rate']:.0%} | {s[key + '_noisy_rate']:.0%}; "
+            f"{s['paper_' + key + '_noisy_rate']:.0%}; {s['unseen_' + key + '_noisy_rate']:.0%} |"
+        )
+    lines += [
+        "",
+        f"Ratios to random: metric top 10 {s['ratio']:.2f}x exact, {s['ratio_noisy']:.2f}x "
+        f"perturbed; physics-checked {s['checked_ratio']:.2f}x exact, "
+        f"{s['checked_ratio_noisy']:.2f}x perturbed (the number that counts: the check saw "
+        "the exact pose, the perturbed re-trials did not). Pooled Spearman(score, truth) "
+        f"{s['spearman_pooled']:.2f} over {s['n_truth_total']} candidates; AUC of the score "
+        f"for the exact shake outcome {s['auc_score_held']:.2f} over {s['n_shaken']} grasps.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -196,6 +277,51 @@ def _rate(rows, key):
     held = [np.asarray(r[key]) for r in rows]
     n = sum(h.size for h in held)
     return float(sum(h.sum() for h in held) / n) if n else float("nan")
+
+
+def _summary(rows) -> dict:
+    paper = [r for r in rows if not r["unseen"]]
+    unseen = [r for r in rows if r["unseen"]]
+    flat = []  # per row: the checked grasps' outcomes under the keys _rate reads
+    for r in rows:
+        c = r["checked"] or {}
+        flat.append(r | {"_checked_held": c.get("held", []),
+                         "_checked_noisy_held": c.get("noisy_held", [])})  # fmt: skip
+    paper_f = [f for f in flat if not f["unseen"]]
+    unseen_f = [f for f in flat if f["unseen"]]
+    s_all, t_all, sc_shaken, held_shaken = [], [], [], []
+    for r in rows:
+        s_all += r["truth_score"]
+        t_all += r["truth_expected_eps"]
+        sc_shaken += list(r["planned_score"]) + list(r["random_score"])
+        held_shaken += list(r["planned_held"]) + list(r["random_held"])
+    summary = {}
+    for key, col in (("planned", "planned"), ("checked", "_checked"), ("random", "random")):
+        for sfx in ("", "_noisy"):
+            for pre, sub in (("", flat), ("paper_", paper_f), ("unseen_", unseen_f)):
+                summary[f"{pre}{key}{sfx}_rate"] = _rate(sub, f"{col}{sfx}_held")
+    summary |= {
+        "n_objects": len(rows),
+        "n_paper": len(paper),
+        "n_unseen": len(unseen),
+        "spearman_pooled": _spearman(s_all, t_all),
+        "spearman_mean": float(np.nanmean([r["spearman_score_truth"] for r in rows])),
+        "n_truth_total": len(t_all),
+        "auc_score_held": _auc(sc_shaken, held_shaken),
+        "n_shaken": len(held_shaken),
+    }
+
+    def ratio(a, b):
+        return a / b if b > 0 else (math.inf if a > 0 else math.nan)
+
+    for key, num, den in (
+        ("ratio", "planned_rate", "random_rate"),
+        ("ratio_noisy", "planned_noisy_rate", "random_noisy_rate"),
+        ("checked_ratio", "checked_rate", "random_rate"),
+        ("checked_ratio_noisy", "checked_noisy_rate", "random_noisy_rate"),
+    ):
+        summary[key] = ratio(summary[num], summary[den])
+    return summary
 
 
 def main(argv=None) -> int:
@@ -209,10 +335,31 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, default=300)
     ap.add_argument("--n-truth", type=int, default=12)
     ap.add_argument("--truth-variations", type=int, default=None, help="default: the paper's")
-    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument(
+        "--trials",
+        type=int,
+        default=0,
+        help="perturbed re-trials per shaken grasp, besides the exact pose (0)",
+    )
     ap.add_argument("--noise-xyz", type=float, default=0.002)
     ap.add_argument("--noise-rpy", type=float, default=0.05)
-    ap.add_argument("--grip-force", type=float, default=None, help="shake test (default 15 N)")
+    ap.add_argument(
+        "--check-physics",
+        type=int,
+        default=0,
+        metavar="K",
+        help="the planner's physics check of the K best (plan_grasps physics_check)",
+    )
+    ap.add_argument("--check-trials", type=int, default=1, help="trials per checked grasp (1)")
+    ap.add_argument(
+        "--no-table",
+        action="store_true",
+        help="plan without a table, shake the free-floating object",
+    )
+    ap.add_argument("--cache", default=None, help="directory of cached plans (re-used)")
+    ap.add_argument(
+        "--grip-force", type=float, default=None, help="shake test (default: ShakeConfig's)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 object, tiny budget")
     args = ap.parse_args(argv)
@@ -241,37 +388,19 @@ def main(argv=None) -> int:
     for k, name in enumerate(names):
         r = validate_object(hand, name, metric, args, args.seed + k)
         rows.append(r)
-        print(json.dumps({k: r[k] for k in ("object", "planned_rate", "random_rate",
-                                            "spearman_score_truth", "seconds")}),
-              flush=True)  # fmt: skip
-    paper = [r for r in rows if not r["unseen"]]
-    unseen = [r for r in rows if r["unseen"]]
-    s_all, t_all, sc_shaken, held_shaken = [], [], [], []
-    for r in rows:
-        s_all += r["truth_score"]
-        t_all += r["truth_expected_eps"]
-        k = np.asarray(r["planned_held"]).shape[1] if np.size(r["planned_held"]) else 1
-        sc_shaken += list(np.repeat(r["planned_score"], k)) + list(np.repeat(r["random_score"], k))
-        held_shaken += list(np.ravel(r["planned_held"])) + list(np.ravel(r["random_held"]))
-    summary = {
-        "planned_rate": _rate(rows, "planned_held"),
-        "random_rate": _rate(rows, "random_held"),
-        "paper_planned_rate": _rate(paper, "planned_held"),
-        "paper_random_rate": _rate(paper, "random_held"),
-        "unseen_planned_rate": _rate(unseen, "planned_held"),
-        "unseen_random_rate": _rate(unseen, "random_held"),
-        "spearman_pooled": _spearman(s_all, t_all),
-        "spearman_mean": float(np.nanmean([r["spearman_score_truth"] for r in rows])),
-        "n_truth_total": len(t_all),
-        "auc_score_held": _auc(sc_shaken, held_shaken),
-        "n_shaken": len(held_shaken),
-    }
-    rr = summary["random_rate"]
-    summary["ratio"] = summary["planned_rate"] / rr if rr > 0 else math.inf
+        keys = ("object", "planned_rate", "planned_noisy_rate", "checked_rate",
+                "checked_noisy_rate", "random_rate", "random_noisy_rate", "seconds")  # fmt: skip
+        print(json.dumps({k: r[k] for k in keys}), flush=True)
+    summary = _summary(rows)
     record = {
         "metric": args.metric,
         "budget": args.budget,
+        "table": not args.no_table,
         "trials": args.trials,
+        "noise_xyz": args.noise_xyz,
+        "noise_rpy": args.noise_rpy,
+        "check_physics": args.check_physics,
+        "check_trials": args.check_trials,
         "grip_force": args.grip_force,
         "n_truth": args.n_truth,
         "objects": rows,

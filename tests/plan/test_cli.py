@@ -55,6 +55,30 @@ def test_shake_wrapper_is_the_shake_test(small_plan, barrett, cylinder):
 
 
 @pytest.mark.slow
+def test_physics_check_ranks_the_held_grasps_first(small_plan, barrett, cylinder, tmp_path):
+    """``physics_check=K``: the same search, the K best shaken (the plan's table), held
+    ones first, untested next, failures last; the outcomes are in the JSON."""
+    pytest.importorskip("mujoco")
+    res = nc.plan_grasps(barrett, cylinder, "epsilon", budget=36, rng=3, n_generations=3,
+                         table=True, physics_check=4, physics_options={"duration": 2.0})  # fmt: skip
+    np.testing.assert_array_equal(res.score, small_plan.score)  # the metric's, unchanged
+    head = small_plan.ranking[:4]
+    held = res.extras["physics_held"]
+    for i in head:
+        ref = nc.shake_test(barrett, cylinder.mesh, small_plan.T_object_hand[i],
+                            small_plan.q0[i], duration=2.0, record_hz=0.0)  # fmt: skip
+        assert held[i] == float(ref.success) and res.extras["physics_reason"][i] == ref.reason
+    assert np.isnan(np.delete(held, head)).all()
+    ok = held[head] > 0
+    want = np.concatenate([head[ok], small_plan.ranking[4:], head[~ok]])
+    np.testing.assert_array_equal(res.ranking, want)
+    assert res.meta["physics_support"] == "table" and res.meta["physics_held"] == ok.sum()
+    g = json.loads(res.write_json(tmp_path / "g.json").read_text())["grasps"]
+    assert [x["physics_reason"] for x in g[: ok.sum()]] == ["held"] * int(ok.sum())
+    assert g[-1]["physics_held"] in (None, 0.0)
+
+
+@pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
     reason="finding (docs/results.md, Grasp planning): the expected-eps optimum on cylinder-m "
@@ -65,9 +89,10 @@ def test_shake_wrapper_is_the_shake_test(small_plan, barrett, cylinder):
 def test_done_criterion_best_five_expected_eps_grasps_are_held(tmp_path):
     """Issue 17: ``nearcontact plan --hand barrett --object cylinder-m --metric
     expected-eps --budget 500`` returns grasps whose best five are held in the shake test.
-    Measured not to hold (the xfail reason); xpass fails, so a fix shows up here."""
+    Measured not to hold (the xfail reason); xpass fails, so a fix shows up here. The plan
+    has no table, so neither has the shake test (the free-floating object)."""
     pytest.importorskip("mujoco")
-    from nearcontact.plan.shake import shake_grasps
+    from nearcontact.plan.shake import shake_grasps, shake_support
 
     out = tmp_path / "plan"
     rc = main(["plan", "--hand", "barrett", "--object", "cylinder-m", "--metric",
@@ -78,7 +103,9 @@ def test_done_criterion_best_five_expected_eps_grasps_are_held(tmp_path):
     assert len(best) == 5 and all(g["expected_eps"] is not None for g in best)
     T = np.array([g["T_object_hand"] for g in best])
     q0 = np.array([g["q0"] for g in best])
-    got = shake_grasps(nc.load_hand("barrett"), nc.load_object("cylinder-m"), T, q0)
+    assert d["meta"]["table_z"] is None and shake_support(d["meta"]["table_z"]) == "free"
+    got = shake_grasps(nc.load_hand("barrett"), nc.load_object("cylinder-m"), T, q0,
+                       support=shake_support(d["meta"]["table_z"]))  # fmt: skip
     assert got["held"].all(), got["reasons"]
 
 

@@ -104,6 +104,9 @@ def test_expected_eps_rescoring_orders_the_head(barrett, cylinder):
         ({"budget": 5, "max_standoff": -1.0}, "max_standoff"),
         ({"budget": 5, "n_generation": 2}, "unknown plan_grasps option"),
         ({"budget": 5, "options": {"rescore": 1}}, "options must be a PlanOptions"),
+        ({"budget": 5, "physics_check": -1}, "physics_check"),
+        ({"budget": 5, "physics_check": 2, "physics_trials": 0}, "physics_trials"),
+        ({"budget": 5, "physics_options": "noise"}, "physics_options"),
     ],
 )
 def test_bad_arguments_are_refused_before_work(barrett, cylinder, kw, match):

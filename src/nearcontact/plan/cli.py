@@ -1,7 +1,8 @@
 """``nearcontact plan``: search grasps of a hand on an object and rank them.
 
     nearcontact plan --hand H --object O --metric expected-eps|epsilon|cnn:CKPT
-                     [--budget N] [--table] [--out DIR] [--seed S] ...
+                     [--budget N] [--table] [--check-physics K [--physics-trials T]]
+                     [--out DIR] [--seed S] ...
 
 Prints the best grasps; with ``--out DIR`` writes ``grasps.json`` (every ranked grasp and
 every candidate's reason), ``grasps.png`` (the best ``--png-top``) and ``grasps.h5`` (the
@@ -48,6 +49,10 @@ def add_parser(subparsers) -> None:
                    help="refuse a checkpoint trained on another feature")  # fmt: skip
     p.add_argument("--preshape", action="append", default=[], metavar="NAME=LO:HI",
                    help="pre-shape coordinate bounds (repeatable), e.g. spread=0:3.14")  # fmt: skip
+    p.add_argument("--check-physics", type=int, default=0, metavar="K",
+                   help="shake the K best in MuJoCo and rank the held ones first (0)")  # fmt: skip
+    p.add_argument("--physics-trials", type=int, default=1, metavar="T",
+                   help="shake trials per checked grasp; > 1 adds pose noise (1)")  # fmt: skip
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient")
     p.add_argument("--top", type=int, default=10, help="grasps printed (10)")
     p.add_argument("--png-top", type=int, default=6, help="grasps drawn in the PNG (6)")
@@ -95,6 +100,7 @@ def _run(args) -> int:
         hand, obj, args.metric, args.budget, args.seed, table=args.table,
         n_generations=args.generations, n_variations=args.variations, rescore=args.rescore,
         mu=args.mu, cnn_feature=args.cnn_feature, preshape_bounds=bounds or None,
+        physics_check=args.check_physics, physics_trials=args.physics_trials,
     )  # fmt: skip
     _print(res, args.top)
     if args.out:
@@ -120,13 +126,23 @@ def _print(res, top: int) -> None:
         print(
             f"best {m['rescore']} re-scored with the full noise model ({m['rescore_seconds']:.1f} s)"
         )
+    if m.get("physics_check"):
+        print(
+            f"shaken: the best {m['physics_check']} x {m['physics_trials']} trial(s) "
+            f"({m['physics_support']} support), {m['physics_held']} held "
+            f"({m['physics_seconds']:.1f} s); held ones ranked first"
+        )
     print(" rank  score      eps        eps_reason          approach (object frame)   q0")
     for g in res.best(top):
         eps = "nan" if g["eps"] is None else f"{g['eps']:.5f}"
         a = " ".join(f"{v:+.2f}" for v in g["approach"])
         q0 = " ".join(f"{v:.2f}" for v in g["q0"][:6]) + (" ..." if len(g["q0"]) > 6 else "")
+        shaken = ""
+        if g.get("physics_reason"):
+            shaken = f"  shake: {g['physics_held']:.0%} held ({g['physics_reason']})"
         print(
             f" {g['rank'] + 1:4d}  {g['score']:.5f}  {eps:<9}  {g['eps_reason']:<18}  {a:<24}  {q0}"
+            f"{shaken}"
         )
     if not len(res):
         print(" no valid grasp: every candidate was rejected (see the reasons above)")

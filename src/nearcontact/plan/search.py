@@ -38,7 +38,11 @@ Result
     ``rescore = k`` the first ``k`` ranked candidates are re-scored with the paper's
     full noise model (1,430 variations for the Barrett) and re-ordered by that value:
     the ranking is then those ``k`` by the full expected epsilon, followed by the rest by
-    the search score.
+    the search score. With ``physics_check = K`` the first ``K`` ranked candidates are
+    then shaken in MuJoCo (:func:`~nearcontact.plan.shake.physics_check`): held ones
+    first, the untested rest, then the shaken failures; ``score`` stays the metric's,
+    the extras ``physics_held`` (fraction of trials held, NaN where not shaken) and
+    ``physics_reason`` give the outcome.
 """
 
 from __future__ import annotations
@@ -163,6 +167,16 @@ def _distinct(order, T, dist, angle):
         if not near:
             keep.append(int(i))
     return np.asarray(keep, dtype=np.int64)
+
+
+def _check_physics_args(o) -> None:
+    for name in ("physics_check", "physics_trials"):
+        v = getattr(o, name)
+        lo = 0 if name == "physics_check" else 1
+        if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= lo):
+            raise ConfigurationError(f"{name} must be an integer >= {lo}, got {v!r}")
+    if o.physics_options is not None and not isinstance(o.physics_options, dict):
+        raise ConfigurationError(f"physics_options must be a dict, got {o.physics_options!r}")
 
 
 def _check_args(budget, n_generations, elite_fraction, rescore):
@@ -296,6 +310,17 @@ class PlanOptions:
     preshape_bounds : dict, optional
         ``{coordinate: (low, high)}`` overrides of the pre-shape bounds
         (:func:`~nearcontact.plan.space.preshape_space`).
+    physics_check : int
+        Shake this many of the best ranked candidates in MuJoCo and rank the held ones
+        first (0 = no check; :func:`~nearcontact.plan.shake.physics_check`). The shake
+        test gets the plan's support: its table when the plan has one, else the free
+        floating object (``ShakeConfig.support``).
+    physics_trials : int
+        Shake trials per checked candidate (1: the exact pose; more: seeded pose noise,
+        2 mm and 0.05 rad, and the held fraction ranks).
+    physics_options : dict, optional
+        Further :class:`~nearcontact.sim.ShakeConfig` fields for the check (e.g.
+        ``{"grip_force": 10.0}``).
     """
 
     table_z: float | None = None
@@ -313,6 +338,9 @@ class PlanOptions:
     distinct_angle: float = 0.15
     min_contact_links: int = 1
     preshape_bounds: dict | None = None
+    physics_check: int = 0
+    physics_trials: int = 1
+    physics_options: dict | None = None
 
 
 def _options(options, kwargs) -> PlanOptions:
@@ -373,6 +401,7 @@ def plan_grasps(
 
     o = _options(options, kwargs)
     _check_args(budget, o.n_generations, o.elite_fraction, 0 if o.rescore is None else o.rescore)
+    _check_physics_args(o)
     if isinstance(hand, str):
         hand = load_hand(hand)
     if rng is None or isinstance(rng, (int, np.integer)):
@@ -406,6 +435,15 @@ def plan_grasps(
         hand, obj, m, ev, rescore, o.noise, o.mu, o.distinct_distance, o.distinct_angle
     )
     t_rescore = time.perf_counter() - t1
+    physics = {"physics_check": 0}
+    if o.physics_check:
+        from .shake import physics_check
+
+        order, ev["physics_held"], ev["physics_reason"], physics = physics_check(
+            hand, obj, ev["T_object_hand"], ev["q0"], order, o.physics_check,
+            trials=o.physics_trials, table_z=table_z, seed=int(rng.integers(2**31)),
+            **(o.physics_options or {}),
+        )  # fmt: skip
     approach, roll = approach_roll(allc.R)
     return PlanResult(
         hand=hand.name,
@@ -445,6 +483,7 @@ def plan_grasps(
             "search_seconds": t_search,
             "rescore_seconds": t_rescore,
             "min_contact_links": int(o.min_contact_links),
+            **physics,
         },
         mesh=obj.mesh,
     )

@@ -52,3 +52,70 @@ def shake_grasps(hand, mesh, T_object_hand, q0, *, trials: int = 1, seed: int = 
         "rate": float(held.mean()) if held.size else float("nan"),
         "n_trials": int(held.size),
     }
+
+
+def shake_support(table_z) -> str:
+    """The shake test's ``support`` for grasps planned with ``table_z`` (``None``: planned
+    without a table -> ``"free"``, the object floating weightless until the lift; else
+    ``"table"``, the shake test's table at the object's lowest vertex)."""
+    return "free" if table_z is None else "table"
+
+
+def physics_check(hand, obj, T_object_hand, q0, order, k: int, *, trials: int = 1,
+                  table_z=None, seed: int = 0, **kwargs):  # fmt: skip
+    """Shake the ``k`` first candidates of ``order`` and re-rank (the planner's
+    "check in physics", :func:`~nearcontact.plan.search.plan_grasps` ``physics_check``).
+
+    Each checked candidate is shaken ``trials`` times (:func:`shake_grasps`; with more
+    than one trial, pose noise ``noise_xyz`` 2 mm / ``noise_rpy`` 0.05 rad unless
+    ``kwargs`` set them), on the support its plan implies (:func:`shake_support`).
+    The new order: checked candidates held in at least one trial, by held fraction then
+    by their place in ``order``; then the unchecked rest of ``order``; then the checked
+    candidates never held (a known failure ranks below an untested grasp).
+
+    Parameters
+    ----------
+    T_object_hand : (N, 4, 4), q0 : (N, n_dof)
+        Every candidate's pre-grasp (object frame, metres / DOF values).
+    order : (R,) int
+        Ranked candidate indices, best first.
+
+    Returns
+    -------
+    (new order (R,) int, held fraction (N,) float -- NaN where not shaken, reason (N,)
+    object -- the commonest outcome of the candidate's trials, ``""`` where not shaken,
+    info dict for the plan's meta)
+    """
+    import time
+
+    order = np.asarray(order, dtype=np.int64)
+    n = len(T_object_hand)
+    frac = np.full(n, np.nan)
+    reason = np.full(n, "", dtype=object)
+    head = order[: max(0, int(k))]
+    kwargs.setdefault("support", shake_support(table_z))
+    if int(trials) > 1:
+        kwargs.setdefault("noise_xyz", 0.002)
+        kwargs.setdefault("noise_rpy", 0.05)
+    t0 = time.perf_counter()
+    mesh = getattr(obj, "mesh", obj)
+    got = shake_grasps(hand, mesh, T_object_hand[head], q0[head], trials=trials, seed=seed,
+                       **kwargs)  # fmt: skip
+    frac[head] = got["held"].mean(axis=1) if len(head) else frac[head]
+    for j, i in enumerate(head):
+        r, c = np.unique(got["reasons"][j].astype(str), return_counts=True)
+        reason[i] = str(r[np.argmax(c)])
+    rank = np.arange(len(head))
+    good = frac[head] > 0
+    by_held = head[good][np.lexsort((rank[good], -frac[head][good]))]
+    new = np.concatenate([by_held, order[len(head) :], head[~good]]).astype(np.int64)
+    info = {
+        "physics_check": int(len(head)),
+        "physics_trials": int(trials),
+        "physics_support": kwargs["support"],
+        "physics_settings": {k: v for k, v in kwargs.items() if k != "support"},
+        "physics_held": int(good.sum()),
+        "physics_seconds": time.perf_counter() - t0,
+    }
+    log.info("physics check: %d of %d checked candidates held", good.sum(), len(head))
+    return new, frac, reason, info

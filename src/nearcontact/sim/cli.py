@@ -84,6 +84,12 @@ def add_parser(subparsers) -> None:
         choices=("approach", "x", "y"),
         help=f"wrist rotation axis in the hand frame (default {defaults.shake_axis})",
     )
+    p.add_argument(
+        "--support",
+        default=defaults.support,
+        choices=("table", "free"),
+        help="the object on a table, or floating weightless until the lift (default table)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--frames", metavar="PNG", help="write a strip of frames / plots")
@@ -96,7 +102,12 @@ def config_from_args(args) -> ShakeConfig:
     given = {name: getattr(args, name) for name, _ in _CONFIG_OPTIONS}
     given = {k: v for k, v in given.items() if v is not None}
     render = bool(args.frames or args.video)
-    return ShakeConfig(shake_axis=args.axis, record_hz=30.0 if render else 10.0, **given)
+    return ShakeConfig(
+        shake_axis=args.axis,
+        support=args.support,
+        record_hz=30.0 if render else 10.0,
+        **given,
+    )
 
 
 def _pose_from_args(args, hand, mesh):

@@ -28,6 +28,7 @@ __all__ = [
     "MAX_TIMESTEP",
     "SCENE_FIELDS",
     "SHAKE_AXES",
+    "SUPPORTS",
     "ShakeConfig",
 ]
 
@@ -65,6 +66,10 @@ DEFAULT_NOSLIP_ITERATIONS = 4
 MAX_TIMESTEP = 0.01
 #: Shake-axis names (hand frame): ``"approach"`` = ``"z"`` = the hand's +z.
 SHAKE_AXES = ("approach", "x", "y", "z")
+#: What holds the object before the grasp (``ShakeConfig.support``): ``"table"`` -- it
+#: stands on a table at its lowest vertex; ``"free"`` -- no table, the object floats at
+#: the pre-grasp pose with its weight compensated until the fingers have closed.
+SUPPORTS = ("table", "free")
 #: Object collision geometry choices (see :func:`nearcontact.sim.decompose_convex`).
 DECOMPOSITIONS = ("auto", "coacd", "vhacd", "hull")
 
@@ -113,7 +118,13 @@ class ShakeConfig:
         m, 0.002; 0 gives ``condim 3``), ``decomposition`` (:data:`DECOMPOSITIONS`,
         ``"auto"``), ``contact_timeconst`` (s, :data:`DEFAULT_CONTACT_TIMECONST` = 0.008;
         MuJoCo raises it to ``2 x timestep`` when smaller), ``noslip_iterations``
-        (:data:`DEFAULT_NOSLIP_ITERATIONS` = 4; 0 = off).
+        (:data:`DEFAULT_NOSLIP_ITERATIONS` = 4; 0 = off), ``support`` (:data:`SUPPORTS`,
+        ``"table"``: the object stands on a table at its lowest vertex, as in the paper;
+        ``"free"``: no table -- the object floats at its pose, its weight compensated
+        (MuJoCo ``gravcomp``) through the settle and close phases, and gravity acts on it
+        from the lift on, so the lift and the shake judge whether the grasp holds it.
+        GraspIt!'s free object; for grasps planned without a table, which may approach
+        from below where the table would be).
     Closing
         ``closing_speed`` (rad/s per unit DOF velocity, 1.0), ``closing_speed_linear``
         (m/s, 0.05), ``settle_time`` (s, 0.1), ``max_close_time`` (s, 4.0),
@@ -173,6 +184,7 @@ class ShakeConfig:
     speed_limited: bool = True
     contact_timeconst: float = DEFAULT_CONTACT_TIMECONST
     noslip_iterations: int = DEFAULT_NOSLIP_ITERATIONS
+    support: str = "table"
 
     def __post_init__(self):
         for name in _NON_NEGATIVE:
@@ -199,6 +211,10 @@ class ShakeConfig:
             raise ConfigurationError(
                 f"decomposition must be one of {', '.join(map(repr, DECOMPOSITIONS))}, "
                 f"got {self.decomposition!r}"
+            )
+        if self.support not in SUPPORTS:
+            raise ConfigurationError(
+                f"support must be one of {', '.join(map(repr, SUPPORTS))}, got {self.support!r}"
             )
         object.__setattr__(self, "shake_axis", _check_axis(self.shake_axis))
         object.__setattr__(self, "stop_early", bool(self.stop_early))
@@ -232,6 +248,7 @@ SCENE_FIELDS = (
     "decomposition",
     "contact_timeconst",
     "noslip_iterations",
+    "support",
 )
 
 

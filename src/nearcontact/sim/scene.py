@@ -71,6 +71,9 @@ Contacts and solver
     gravity ``-9.81`` m/s^2.
 Table
     A plane at ``z = 0`` with friction ``mu``; it collides with the object and the hand.
+    With ``support="free"`` (:class:`~nearcontact.sim.config.ShakeConfig`) there is no
+    table: the object body starts with gravity compensation (``gravcomp = 1``, it floats
+    where it is) and the trial turns its weight on once the fingers have closed.
 
 Numbers in the spec
     Every real number of the scene (poses, inertia, gains, mesh vertices, friction) is
@@ -172,6 +175,9 @@ class ShakeScene:
     object_geoms, hand_geoms : (k,) int
     object_qpos, object_dof : int
         qpos / qvel address of the object's free joint, -1 for a fixed object.
+    support : str
+        ``"table"`` or ``"free"`` (the object floats, weightless until the trial's lift;
+        :class:`~nearcontact.sim.config.ShakeConfig`).
     """
 
     spec: object
@@ -201,6 +207,12 @@ class ShakeScene:
     object_dof: int = field(default=-1)
     actuator_qpos: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     actuator_lead: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    support: str = "table"
+
+    def set_object_weight(self, on: bool) -> None:
+        """Turn gravity on the object on (``True``) or compensate it (``False``, MuJoCo
+        ``body_gravcomp = 1``): the ``"free"`` support's object floats until the lift."""
+        self.model.body_gravcomp[self.object_body] = 0.0 if on else 1.0
 
     @property
     def xml(self) -> str:
@@ -619,7 +631,7 @@ def build_scene(
     q0=None,
     config: ShakeConfig | None = None,
     *,
-    table: bool = True,
+    table: bool | None = None,
     hand_table_collision: bool = True,
     free_object: bool = True,
     **overrides,
@@ -641,8 +653,9 @@ def build_scene(
         Its scene fields (:data:`~nearcontact.sim.config.SCENE_FIELDS`: ``mu``,
         ``density``, ``timestep``, ``grip_force``, ``torsional``, ``decomposition``) are
         used; default ``ShakeConfig()``.
-    table : bool
-        Add the table plane at ``z = 0``.
+    table : bool, optional
+        Add the table plane at ``z = 0`` (default: when ``config.support`` is
+        ``"table"``).
     hand_table_collision : bool
         Whether the hand's links collide with the table.
     free_object : bool
@@ -668,8 +681,12 @@ def build_scene(
     # the model: it fixes ids, the contact order and so the solver's floating point sums
     spec = _new_spec(mujoco, cfg)
     surface = _Surface.of(cfg)
+    if table is None:
+        table = cfg.support == "table"
     table_geom = _add_table(mujoco, spec, surface, hand_table_collision) if table else None
     obj_body, obj_joint, mass = _add_object(spec, obj, T_wo, cfg.density, free_object)
+    if cfg.support == "free":
+        obj_body.gravcomp = 1.0  # weightless until the trial's lift
     obj_geoms = _add_object_geoms(mujoco, obj_body, len(pieces), surface)
     mocap, base = _add_hand_base(spec, T_wh)
     tree = _HandTree(mujoco, spec, hand, q0, surface)
@@ -728,4 +745,5 @@ def build_scene(
                 for act, *_ in drives.servos
             ]
         ),
+        support=cfg.support,
     )

@@ -295,8 +295,12 @@ class ShakeTrial:
         return None
 
     def lift(self):
-        """3. Raise the hand by ``lift`` in ``lift_time`` (minimum jerk), hold ``hold_time``."""
+        """3. Raise the hand by ``lift`` in ``lift_time`` (minimum jerk), hold ``hold_time``.
+
+        With the ``"free"`` support the object's weight comes on here, as the lift starts."""
         d, s, cfg = self.data, self.scene, self.cfg
+        if s.support == "free":
+            s.set_object_weight(True)
         z0 = float(d.xipos[s.object_body][2])
         p0 = s.T_world_hand0[:3, 3]
         liftoff = math.nan
@@ -361,6 +365,8 @@ class ShakeTrial:
     def run(self) -> ShakeResult:
         """Run the phases in order until one decides the outcome."""
         self.t_wall = time.perf_counter()
+        if self.scene.support == "free":  # a reused scene starts weightless again
+            self.scene.set_object_weight(False)
         reason = self.pre_grasp() or self.settle() or self.close() or self.lift() or self.shake()
         return self.result(reason)
 
@@ -416,7 +422,9 @@ def shake_test(
     Sequence (simulated time; the settings are fields of :class:`ShakeConfig`):
 
     1. *settle* (``settle_time``): the hand is at the pre-grasp pose ``T_object_hand``
-       with ``q0`` (the arm's planner brought it there), the object rests on the table.
+       with ``q0`` (the arm's planner brought it there), the object rests on the table
+       (``support="table"``) or floats weightless where it is (``support="free"``: no
+       table; its weight comes on when the lift starts).
        A pre-grasp that penetrates the object or the table by more than
        ``penetration_tolerance`` fails at once (``"initial_collision"``).
     2. *close*: each DOF's command ramps from ``q0`` toward the limit its closing
