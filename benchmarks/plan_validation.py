@@ -5,13 +5,20 @@ For the Barrett on every object of ``--objects`` (default: the 7 paper objects o
 training set holding no sphere at all, and a hexagonal prism written as a mesh file):
 
 1. plan with ``--metric`` (default ``cnn:CKPT``), ``--budget`` candidates, table-aware
-   (``table=True``: the shake test's table is at the object's lowest vertex);
-2. shake the 10 best planned grasps and 10 random table-aware nominal grasps
-   (:func:`~nearcontact.nominal_grasps`, top and side approaches, as datasets with
-   physics draw them) in MuJoCo (:func:`nearcontact.plan.shake.shake_grasps`, the default
-   15 s shake test; ``--trials`` per grasp, with ``--noise-xyz`` / ``--noise-rpy`` pose
-   noise when more than one);
-3. the "true" expected epsilon (the paper's 1,430 variations, or ``--truth-variations``)
+   (``table=True``: the shake test's table is at the object's lowest vertex; with
+   ``--no-table`` without one, shaken on the free-floating object); ``--cache DIR``
+   keeps the plans (the search does not depend on the physics: a shake-only re-run
+   re-uses them);
+2. with ``--check-physics K``, the planner's physics check
+   (:func:`nearcontact.plan.shake.physics_check`, as ``plan_grasps(physics_check=K,
+   physics_trials=--check-trials)``) re-ranks the plan: held grasps first;
+3. shake the metric's 10 best, the physics-checked 10 best and 10 random table-aware
+   nominal grasps (:func:`~nearcontact.nominal_grasps`, top and side approaches, as
+   datasets with physics draw them) with the default shake test: once at the exact pose
+   and ``--trials`` times under pose noise (``--noise-xyz`` / ``--noise-rpy``), with
+   seeds apart from the check's. The check saw the exact deterministic trial, so the
+   checked grasps' exact-pose rate is circular; the perturbed rate is the one that counts;
+4. the "true" expected epsilon (the paper's 1,430 variations, or ``--truth-variations``)
    of ``--n-truth`` planned candidates -- the 10 best and the rest spread evenly over the
    remaining ranking -- and the Spearman correlation of the planner's score with it,
    per object and pooled; also the correlation of the search's 32-variation estimate
@@ -19,8 +26,10 @@ training set holding no sphere at all, and a hexagonal prism written as a mesh f
 
 Targets: planned grasps held in >= 80 % of trials, and >= 2x the random grasps' rate.
 
-    python benchmarks/plan_validation.py --checkpoint CKPT --out DIR [--budget 300]
-        [--objects a,b,...] [--n-truth 12] [--trials 1] [--grip-force N] [--quick]
+    python benchmarks/plan_validation.py --metric expected-eps --out DIR [--budget 300]
+        [--objects a,b,...] [--n-truth 12] [--check-physics 20 --check-trials 3]
+        [--trials 5] [--cache DIR] [--no-table] [--grip-force N] [--quick]
+    python benchmarks/plan_validation.py --checkpoint CKPT --out DIR ...
 
 ``--n-truth 0`` skips the expected-epsilon truth (shake test only).
 """

@@ -79,18 +79,13 @@ def test_physics_check_ranks_the_held_grasps_first(small_plan, barrett, cylinder
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="finding (docs/results.md, Grasp planning): the expected-eps optimum on cylinder-m "
-    "is a top-down power grasp; without --table its fingers start 2-4 cm below the shake "
-    "test's table (all five best initial_collision, with the issue-17 physics too). With "
-    "--table the physics fix holds 4 of the five best (1 not_lifted; 0 of 5 before it)",
-)
 def test_done_criterion_best_five_expected_eps_grasps_are_held(tmp_path):
     """Issue 17: ``nearcontact plan --hand barrett --object cylinder-m --metric
     expected-eps --budget 500`` returns grasps whose best five are held in the shake test.
-    Measured not to hold (the xfail reason); xpass fails, so a fix shows up here. The plan
-    has no table, so neither has the shake test (the free-floating object)."""
+    The plan has no table, so neither has the shake test: the free-floating object
+    (``ShakeConfig(support="free")``); before that option the shake test stood the object
+    on a table the five best top-down grasps started 2-4 cm under (all
+    ``initial_collision``, a strict xfail until then)."""
     pytest.importorskip("mujoco")
     from nearcontact.plan.shake import shake_grasps, shake_support
 
