@@ -23,6 +23,21 @@ def test_plan_cli_writes_json_png_and_hdf5(tmp_path, capsys):
     assert (out / "grasps.png").stat().st_size > 1000 and (out / "grasps.h5").is_file()
 
 
+@pytest.mark.slow
+def test_plan_cli_check_physics_prints_and_writes_the_outcomes(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    out = tmp_path / "plan"
+    rc = main(["plan", "--hand", "barrett", "--object", "cylinder-m", "--metric", "epsilon",
+               "--budget", "10", "--generations", "2", "--table", "--check-physics", "2",
+               "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    assert "shaken: the best 2 x 1 trial(s) (table support)" in capsys.readouterr().out
+    d = json.loads((out / "grasps.json").read_text())
+    assert d["meta"]["physics_check"] == 2 and d["meta"]["physics_support"] == "table"
+    shaken = [g for g in d["grasps"] if g["physics_reason"]]
+    assert len(shaken) == 2 and all(g["physics_held"] in (0.0, 1.0) for g in shaken)
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -32,6 +47,8 @@ def test_plan_cli_writes_json_png_and_hdf5(tmp_path, capsys):
         (["--preshape", "spread=1"], "expected NAME=LO:HI"),
         (["--preshape", "width=0:1"], "is not one of"),
         (["--object", "no-such-shape"], "neither a mesh file nor a shape name"),
+        (["--check-physics", "-1"], "physics_check must be an integer >= 0"),
+        (["--check-physics", "2", "--physics-trials", "0"], "physics_trials must be"),
     ],
 )
 def test_plan_cli_bad_input_is_a_clean_error(argv, message, capsys):
