@@ -288,6 +288,11 @@ def _rate(rows, key):
     return float(sum(h.sum() for h in held) / n) if n else float("nan")
 
 
+def _nanmean(values) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else float("nan")
+
+
 def _summary(rows) -> dict:
     paper = [r for r in rows if not r["unseen"]]
     unseen = [r for r in rows if r["unseen"]]
@@ -314,7 +319,7 @@ def _summary(rows) -> dict:
         "n_paper": len(paper),
         "n_unseen": len(unseen),
         "spearman_pooled": _spearman(s_all, t_all),
-        "spearman_mean": float(np.nanmean([r["spearman_score_truth"] for r in rows])),
+        "spearman_mean": _nanmean([r["spearman_score_truth"] for r in rows]),
         "n_truth_total": len(t_all),
         "auc_score_held": _auc(sc_shaken, held_shaken),
         "n_shaken": len(held_shaken),
