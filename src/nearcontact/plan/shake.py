@@ -3,8 +3,10 @@
 :func:`shake` is the only function of :mod:`nearcontact.plan` that runs the
 simulator (through the public :func:`nearcontact.shake_test`, ``pip install
 'nearcontact[mujoco]'``); everything else here builds on it, so a change of the
-physics API is adapted in one place. The shake test puts the object on a table at its
-lowest vertex: grasps meant for it should be planned with ``table=True``.
+physics API is adapted in one place. By default the shake test puts the object on a
+table at its lowest vertex (grasps meant for it are planned with ``table=True``); a plan
+made without a table is shaken on the free-floating object (``support="free"``,
+:func:`shake_support`). :func:`physics_check` is the planner's "check in physics".
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import logging
 
 import numpy as np
 
-__all__ = ["shake", "shake_grasps"]
+__all__ = ["physics_check", "shake", "shake_grasps", "shake_support"]
 
 log = logging.getLogger(__name__)
 
