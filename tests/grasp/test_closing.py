@@ -78,10 +78,12 @@ def test_pr2_stops_at_box_faces_within_threshold(pr2):
 
 
 def test_fingers_without_object_reach_their_limits(pr2, barrett):
+    # without self-collision (with it the PR2 pads meet and the Barrett fingers reach
+    # the palm first: tests/grasp/test_selfcollision.py)
     far = make_transform(None, [1.0, 1.0, 1.0])
-    r = close_hand(pr2, _obj("cube-s"), far)
+    r = close_hand(pr2, _obj("cube-s"), far, self_collision=False)
     assert r.stopped[0, 0] == "limit" and r.q[0, 0] == pr2.dof_limits[0, 0]
-    r = close_hand(barrett, _obj("cube-s"), far)
+    r = close_hand(barrett, _obj("cube-s"), far, self_collision=False)
     assert list(r.stopped[0]) == ["static", "limit", "limit", "limit"]
     np.testing.assert_array_equal(r.q[0, 1:], barrett.dof_limits[1:, 1])
     assert all(len(c) == 0 for c in r.contacts)

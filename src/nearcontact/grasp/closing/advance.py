@@ -7,7 +7,8 @@ One grasp per thread (:func:`close_kernel`); each iteration:
 2. link poses (:func:`nearcontact.hands._fk.fk_one`) and, when a joint stopped or froze,
    the clusters' speed bounds (:func:`_update_speeds`);
 3. every moving link's distance and safe step (:func:`_evaluate_links`,
-   :func:`~.bounds.link_step`);
+   :func:`~.bounds.link_step`), lowered by its pairs with other links of the hand
+   (:func:`~.selfcollision.self_step`) when self-collision is on;
 4. contacts: per DOF, links within the threshold stop it or break it away
    (:func:`_contact_logic`);
 5. each DOF group advances by its common step, clamped to the DOF limits
@@ -26,7 +27,8 @@ from numba import njit, prange
 
 from ...hands._fk import fk_one
 from .bounds import StepWork, link_step, pose_3x4
-from .constants import LIMIT_REACHED, SKIP_FACTOR, STOP_CONTACT, STOP_LIMIT
+from .constants import LIMIT_REACHED, SKIP_FACTOR, STOP_CONTACT, STOP_LIMIT, STOP_SELF_CONTACT
+from .selfcollision import new_self_work, self_step
 
 
 class ClosingState(NamedTuple):
@@ -58,6 +60,7 @@ class Drive(NamedTuple):
     breakaway: np.ndarray  #: (D,) bool
     max_steps: int
     thr: float  #: contact threshold (m)
+    self_collision: bool  #: check the hand's link pairs (:mod:`.selfcollision`)
 
 
 class LoopWork(NamedTuple):
@@ -81,6 +84,7 @@ class LoopWork(NamedTuple):
     brk: np.ndarray  #: (L,) bool
     act: np.ndarray  #: (D,) bool: active DOFs
     tg: np.ndarray  #: (n_groups,) step of each group
+    ds: np.ndarray  #: (L,) self distances (inf without self-collision)
 
 
 @njit(cache=True)
@@ -90,7 +94,7 @@ def _new_work(J, L, D, K, P, n_groups):
         np.full(J, -1.0), np.zeros(J, np.bool_), np.empty((L, 4, 4)), np.empty((3, 3)),
         np.empty((3, 4)), np.zeros(L), np.full(max(n_groups, 1), np.inf), np.empty(L),
         np.empty(L), np.zeros(L, np.bool_), np.zeros(L, np.bool_), np.zeros(L, np.bool_),
-        np.zeros(D, np.bool_), np.empty(max(n_groups, 1)),
+        np.zeros(D, np.bool_), np.empty(max(n_groups, 1)), np.full(L, np.inf),
     )  # fmt: skip
     step = StepWork(
         np.zeros(K),
@@ -200,9 +204,8 @@ def _evaluate_links(b, state, drive, hs, ob, og, lg, lw, sw):
     """Distance ``lw.dl`` and safe step ``lw.taul`` of every moving link; True when one
     is within the threshold.
 
-    Seam for hand self-collision: a link's distance to the other links (their grids
-    are ``lg``; skip adjacent links) lowers ``lw.dl`` / ``lw.taul`` here, as the object
-    distance does.
+    Hand self-collision (:func:`~.selfcollision.self_step`, called after this) lowers
+    ``lw.taul`` and sets ``lw.ds``, the distance of each moving link to the others.
     """
     on = lw.on
     dl = lw.dl
@@ -236,13 +239,14 @@ def _evaluate_links(b, state, drive, hs, ob, og, lg, lw, sw):
 @njit(cache=True, inline="always")
 def _touching_links(dd, drive, kin, lw):
     """``lw.drv``: joints of DOF ``dd`` not frozen; ``lw.hit``: links they move within
-    the threshold. True if there is one."""
+    the threshold of the object or of another link. True if there is one."""
     dof = kin.dof
     drv = lw.drv
     frz0 = lw.frz0
     hit = lw.hit
     on = lw.on
     dl = lw.dl
+    ds = lw.ds
     U = drive.U
     thr = drive.thr
     J = drv.shape[0]
@@ -251,7 +255,7 @@ def _touching_links(dd, drive, kin, lw):
     any_hit = False
     for li in range(hit.shape[0]):
         h = False
-        if on[li] and dl[li] <= thr:
+        if on[li] and (dl[li] <= thr or ds[li] <= thr):
             for j in range(J):
                 if drv[j] and U[j, li]:
                     h = True
@@ -266,18 +270,20 @@ def _touching_links(dd, drive, kin, lw):
 def _dof_contact(b, dd, state, drive, kin, lw):
     """DOF ``dd`` has touching links: it stops (some touching link is moved by its last
     driven joints, or it has no breakaway), or it breaks away (its joints that move a
-    touching link freeze, the others keep closing)."""
+    touching link freeze, the others keep closing). A touch of another link only
+    (self-collision) is not the first contact and stops with ``STOP_SELF_CONTACT``."""
     drv = lw.drv
     hit = lw.hit
     brk = lw.brk
+    dl = lw.dl
+    thr = drive.thr
     U = drive.U
     jv = lw.jv
     q = state.q
     J = drv.shape[0]
-    t_ev = abs(q[b, dd] - state.q_start[b, dd]) / abs(drive.vel[dd])
-    if t_ev < state.t_first[b]:
-        state.t_first[b] = t_ev
     stop = False
+    on_object = False  # a touching link touches the object
+    stop_object = False  # a stopping link touches the object
     breakaway = drive.breakaway[dd]
     for li in range(hit.shape[0]):
         others = False
@@ -287,11 +293,18 @@ def _dof_contact(b, dd, state, drive, kin, lw):
                     others = True
                     break
         brk[li] = hit[li] and others
+        if hit[li] and dl[li] <= thr:
+            on_object = True
         if hit[li] and not others:
             stop = True
+            stop_object = stop_object or dl[li] <= thr
+    if on_object:
+        t_ev = abs(q[b, dd] - state.q_start[b, dd]) / abs(drive.vel[dd])
+        if t_ev < state.t_first[b]:
+            state.t_first[b] = t_ev
     if stop:
         state.active[b, dd] = False
-        state.reason[b, dd] = STOP_CONTACT
+        state.reason[b, dd] = STOP_CONTACT if stop_object else STOP_SELF_CONTACT
         return
     frozen = state.frozen
     fval = state.fval
@@ -394,12 +407,15 @@ def _any_active(b, state, lw):
 
 
 @njit(cache=True)
-def _close_one(b, state, drive, kin, hs, ob, og, lg):
+def _close_one(b, state, drive, kin, hs, ob, og, lg, sc):
     """Close grasp ``b`` (module docstring); returns the iterations run."""
     J = kin.dof.shape[0]
     L = hs.has_mesh.shape[0]
     lw, sw = _new_work(
         J, L, drive.vel.shape[0], hs.cl_radius.shape[0], hs.pts.shape[0], drive.n_groups
+    )
+    scw = new_self_work(
+        hs.cl_radius.shape[0], hs.gr_radius.shape[0], drive.n_groups, sc.pairs.shape[0]
     )
     it = 0
     while it < drive.max_steps:
@@ -409,20 +425,25 @@ def _close_one(b, state, drive, kin, hs, ob, og, lg):
         _joint_state(b, state, drive, kin, hs, lw)
         fk_one(lw.jv, kin, lw.T_hl, lw.M)
         _update_speeds(drive, hs, lw, sw)
-        if _evaluate_links(b, state, drive, hs, ob, og, lg, lw, sw):
+        contact = _evaluate_links(b, state, drive, hs, ob, og, lg, lw, sw)
+        if drive.self_collision and self_step(b, sc, hs, lg, lw, drive, scw):
+            contact = True
+        if contact:
             _contact_logic(b, state, drive, kin, hs, lw)
         _advance(b, state, drive, hs, lw, sw)
     return it
 
 
 @njit(cache=True, parallel=True)
-def close_kernel(state, drive, kin, hs, ob, og, lg):
+def close_kernel(state, drive, kin, hs, ob, og, lg, sc):
     """The advancement loop (module docstring), one grasp per thread, state in place.
 
     ``kin`` is the hand's :class:`~nearcontact.hands.model.KinematicArrays`, ``hs`` its
     :class:`~.samples.HandSamples`, ``ob`` / ``og`` the object's
-    :class:`~.bounds.ObjectArrays` / grid and ``lg`` the links' grids.
+    :class:`~.bounds.ObjectArrays` / grid, ``lg`` the links' grids and ``sc`` the
+    self-collision pairs (:class:`~.selfcollision.SelfCollision`, used when
+    ``drive.self_collision``).
     """
     n_iter = state.n_iter  # unpacked: see the package docstring, "numba and bundles"
     for b in prange(n_iter.shape[0]):
-        n_iter[b] = _close_one(b, state, drive, kin, hs, ob, og, lg)
+        n_iter[b] = _close_one(b, state, drive, kin, hs, ob, og, lg, sc)

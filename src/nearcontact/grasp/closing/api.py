@@ -22,6 +22,7 @@ from .constants import (
 from .merging import contact_rows, merge_contact_rows, patch_extremes, split_contacts
 from .result import ClosingResult
 from .samples import hand_geometry
+from .selfcollision import no_pairs, pair_distance_kernel, self_geometry
 from .trajectory import (
     coupled_joint_values,
     end_times,
@@ -99,7 +100,12 @@ def _initial_state(hand, T_oh, q) -> tuple[ClosingState, np.ndarray]:
     return state, target
 
 
-def _drive(hand, hg, target, max_steps: int, threshold: float) -> Drive:
+def _drive(hand, hg, target, max_steps: int, threshold: float, sg=None) -> Drive:
+    """The :class:`Drive` bundle; with self-collision (``sg``, a
+    :class:`~.selfcollision.SelfGeometry`) its merged DOF groups (one clock)."""
+    groups = (hg.dof_group, hg.n_groups, hg.link_group) if sg is None else (
+        sg.dof_group, sg.n_groups, sg.link_group
+    )  # fmt: skip
     vel = np.asarray(hand.dof_velocities, float)
     dof = hand.kinematic_arrays.dof
     absmv = np.abs(hand.kinematic_arrays.multiplier) * np.where(
@@ -111,13 +117,40 @@ def _drive(hand, hg, target, max_steps: int, threshold: float) -> Drive:
         absmv=absmv,
         U=hand.ancestor_mask,
         speed=hg.speed,
-        link_group=hg.link_group,
-        dof_group=hg.dof_group,
-        n_groups=int(hg.n_groups),
+        link_group=groups[2],
+        dof_group=groups[0],
+        n_groups=int(groups[1]),
         breakaway=np.asarray(hand.breakaway, dtype=np.bool_),
         max_steps=int(max_steps),
         thr=threshold,
+        self_collision=sg is not None,
     )
+
+
+class _SelfCheck:
+    """Self-collision of one call: the pairs, which are ignored per grasp (within the
+    threshold at the start), and the pair distances of a configuration."""
+
+    def __init__(self, c: _Closing, on: bool, jv0, threshold: float):
+        self.c = c
+        self.sg = self_geometry(c.hand, c.hg) if on else None
+        self.pairs = np.zeros((0, 2), np.int64) if self.sg is None else self.sg.pairs
+        self.ignore = np.zeros((c.B, 0), bool)
+        self.ignore = self.distances(jv0) <= threshold
+        self.bundle = (
+            no_pairs(c.B, c.hand.n_links)
+            if self.sg is None
+            else self.sg.bundle(np.ascontiguousarray(self.ignore), c.og.band)
+        )
+
+    def distances(self, jv) -> np.ndarray:
+        """``(B, NP)`` pair distances at joint values ``jv`` (B, n_joints)."""
+        out = np.empty((len(jv), len(self.pairs)))
+        if self.sg is not None and out.size:
+            T_hl = self.c.hand.forward_kinematics_joints(jv)
+            sc = self.sg.bundle(self.ignore, self.c.og.band)
+            pair_distance_kernel(T_hl, self.c.hg.samples, self.c.hg.link_grid, sc, out)
+        return out
 
 
 def _contacts(c: _Closing, T_hl, d_fin, threshold, merge, patch_points, patch_radius):
@@ -229,6 +262,7 @@ def close_hand(
     patch_points: int = 4,
     patch_radius: float | None = None,
     compliant: bool | None = None,
+    self_collision: bool = True,
 ) -> ClosingResult:
     """Close ``hand`` on ``obj`` from ``q0`` at the poses ``T_object_hand`` (auto-grasp).
 
@@ -279,6 +313,16 @@ def close_hand(
         link distances are those at the final pose and configuration, while the
         trajectory and the near-contact configuration (features, paper IV-B.1) are the
         rigid phase's at the pre-closing pose.
+    self_collision : bool
+        Stop links on contact with other links of the hand as on the object (GraspIt!
+        does): links of different fingers, and finger links against the palm (base),
+        adjacent links and links of one finger's chain excluded
+        (:mod:`.selfcollision`). Self contacts are not contacts (``contacts``, epsilon):
+        they are reported as the stop reason ``"self_contact"`` and in ``self_pairs`` /
+        ``self_contact`` / ``self_distance``; pairs within the threshold at the start
+        are ignored for that grasp (``self_ignored``). ``False`` closes as before (links
+        pass through each other). The compliant phase of parallel jaws does not check
+        it.
 
     Returns
     -------
@@ -297,12 +341,15 @@ def close_hand(
     c = _Closing(hand, obj, T_oh)
     state, target = _initial_state(hand, c.T_oh, q)
     everything = np.arange(c.B)
-    d0 = c.distances(everything, coupled_joint_values(c.kin, q, state.frozen, state.fval))
+    jv0 = coupled_joint_values(c.kin, q, state.frozen, state.fval)
+    d0 = c.distances(everything, jv0)
     initial_contact = d0 <= threshold
     initial_collision = (d0 < -threshold).any(axis=1)
     state.t_first[initial_contact.any(axis=1)] = 0.0
+    sc = _SelfCheck(c, bool(self_collision), jv0, threshold)
     if c.B:
-        close_kernel(state, _drive(hand, c.hg, target, max_steps, threshold), c.kin, *c.geometry())
+        drive = _drive(hand, c.hg, target, max_steps, threshold, sc.sg)
+        close_kernel(state, drive, c.kin, *c.geometry(), sc.bundle)
     contact_opts = (threshold, merge_contacts, patch_points, patch_radius)
     fin = _Final(c, state, contact_opts)
     if jaw is not None and c.B:
@@ -310,6 +357,7 @@ def close_hand(
     traj, k_near, nc_q, nc_jv = _near_contact(
         c, state, trajectory_dt, record_trajectory, near_contact_gap
     )
+    d_self = sc.distances(fin.jv)
     return ClosingResult(
         q=fin.q,
         joint_values=fin.jv,
@@ -333,6 +381,10 @@ def close_hand(
         T_object_hand=fin.T_oh,
         shift=fin.shift,
         compliant_reason=fin.phase,
+        self_pairs=sc.pairs,
+        self_contact=(d_self <= threshold) & ~sc.ignore,
+        self_ignored=sc.ignore,
+        self_distance=d_self,
     )
 
 

@@ -4,9 +4,11 @@ of the method (see the package docstring for what each one bounds)."""
 from __future__ import annotations
 
 #: Reasons a DOF stopped (``ClosingResult.stop_reason`` codes index this tuple).
-STOP_REASONS = ("max_steps", "contact", "limit", "static")
+#: ``"contact"`` is a contact with the object, ``"self_contact"`` one with another link of
+#: the hand only (:mod:`.selfcollision`).
+STOP_REASONS = ("max_steps", "contact", "limit", "static", "self_contact")
 #: codes of :data:`STOP_REASONS`
-STOP_MAX_STEPS, STOP_CONTACT, STOP_LIMIT, STOP_STATIC = 0, 1, 2, 3
+STOP_MAX_STEPS, STOP_CONTACT, STOP_LIMIT, STOP_STATIC, STOP_SELF_CONTACT = 0, 1, 2, 3, 4
 
 #: cluster flags of the distance search: its value is final, or some of its points may
 #: be within the band and still need an exact distance

@@ -30,8 +30,9 @@ class ClosingResult:
         Final distance of each link to the object, metres (exact at the link samples when
         below the band, a lower bound beyond; ``inf`` for links without geometry).
     stop_reason : (B, n_dof) int8
-        Why each DOF stopped, an index into :data:`STOP_REASONS` (``"contact"``,
-        ``"limit"``, ``"static"`` for velocity 0, ``"max_steps"`` if still moving).
+        Why each DOF stopped, an index into :data:`STOP_REASONS` (``"contact"`` with the
+        object, ``"self_contact"`` with another link of the hand only, ``"limit"``,
+        ``"static"`` for velocity 0, ``"max_steps"`` if still moving).
     frozen_q : (B, n_joints) float
         DOF value at which each joint froze by breakaway (NaN if it never froze).
     initial_contact : (B, n_links) bool
@@ -78,6 +79,19 @@ class ClosingResult:
         :data:`~nearcontact.grasp.closing.constants.PHASE_REASONS` (``"none"``: it did
         not run: compliance off, or no finger / both fingers touched after the rigid
         phase, or an initial collision).
+    self_pairs : (NP, 2) int64
+        The link pairs checked for hand self-collision (``hand.link_names`` indices,
+        :func:`~nearcontact.grasp.closing.selfcollision.self_pairs`); ``(0, 2)`` with
+        ``self_collision=False``.
+    self_contact : (B, NP) bool
+        Pairs within the threshold at the end (not ignored): the links that stopped on
+        each other. A DOF stopped by such a touch only reports ``"self_contact"``.
+    self_ignored : (B, NP) bool
+        Pairs within the threshold at the start (touching or interpenetrating meshes),
+        not checked in that grasp.
+    self_distance : (B, NP) float
+        Final pair distances, metres (exact at both links' samples within the band,
+        a lower bound beyond; negative where an ignored pair interpenetrates).
     """
 
     q: np.ndarray
@@ -102,6 +116,10 @@ class ClosingResult:
     T_object_hand: np.ndarray = field(repr=False, default=None)
     shift: np.ndarray = field(repr=False, default=None)
     compliant_reason: np.ndarray = field(repr=False, default=None)
+    self_pairs: np.ndarray = field(repr=False, default=None)
+    self_contact: np.ndarray = field(repr=False, default=None)
+    self_ignored: np.ndarray = field(repr=False, default=None)
+    self_distance: np.ndarray = field(repr=False, default=None)
 
     @property
     def stopped(self) -> np.ndarray:
