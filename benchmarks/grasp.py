@@ -14,6 +14,10 @@ Sections (one function each; ``main`` runs them and prints one JSON document):
 
 * ``bench_autograsp`` -- batched Barrett auto-grasp throughput (closings/s).
 * ``bench_expected_epsilon`` -- expected epsilon over the paper's 1,430 variations.
+* ``bench_self_collision`` -- closings/s with hand self-collision on (the default) and
+  off, interleaved in the same run: the Barrett auto-grasp workload and Shadow power
+  grasps (nominal grasps of sphere-m), median of the rounds and of the per-round
+  ratios on / off.
 * ``reference`` (with ``--reference SRC``) -- ``bench_autograsp``'s closings/s of this
   tree against another source tree (e.g. an earlier commit's ``src``), measured in the
   same run: ``rounds`` alternating subprocesses (reference, this, reference, this, ...;
@@ -22,7 +26,7 @@ Sections (one function each; ``main`` runs them and prints one JSON document):
   numba cache of each tree is filled by its first round's warm-up.
 
 Run: ``python benchmarks/grasp.py [--quick] [--reference SRC [--rounds N]
-[--only-reference]]``. Load on a shared machine inflates the figures;
+[--only-reference] | --only-self-collision]``. Load on a shared machine inflates the figures;
 ``machine.load_average_1min`` is recorded.
 """
 
@@ -220,6 +224,58 @@ def bench_expected_epsilon(quick: bool = False, seed: int = 0) -> dict:
     }
 
 
+def _timed_close(hand, obj, T, q, self_collision):
+    from nearcontact.grasp.closing import close_hand
+
+    t0 = time.perf_counter()
+    res = close_hand(hand, obj, T, q, record_trajectory=False, self_collision=self_collision)
+    return time.perf_counter() - t0, res
+
+
+def bench_self_collision(quick: bool = False, seed: int = 0) -> dict:
+    """Closings/s with self-collision on and off, interleaved rounds in the same run
+    (warm-up first), per workload: ``barrett`` (the ``bench_autograsp`` grasps) and
+    ``shadow`` (nominal power grasps of sphere-m, fingers close side by side)."""
+    import nearcontact as nc
+    from nearcontact.grasp.sampling import nominal_grasps
+
+    n_b = 400 if quick else 1000
+    hand_b, obj_b, _, T_b, q_b = _barrett_cage_setup(n_b, seed)
+    hand_s = nc.load_hand("shadow")
+    obj_s = nc.prepare_object("sphere-m", hand_span=hand_s.span)
+    g = nominal_grasps(hand_s, obj_s, 8 if quick else 24, np.random.default_rng(seed))
+    workloads = {
+        "barrett": (hand_b, obj_b, T_b, q_b),
+        "shadow": (hand_s, obj_s, g.T_object_hand, g.q0),
+    }
+    rounds = 3 if quick else 5
+    out = {"method": "interleaved on / off batched close_hand calls after a warm-up"}
+    for name, (hand, obj, T, q) in workloads.items():
+        for flag in (True, False):
+            _timed_close(hand, obj, T[:4], q[:4], flag)  # warm-up: JIT, caches
+        rate = {True: [], False: []}
+        res = {}
+        for _ in range(rounds):
+            for flag in (True, False):
+                dt, res[flag] = _timed_close(hand, obj, T, q, flag)
+                rate[flag].append(len(T) / dt)
+        ratio = [a / b for a, b in zip(rate[True], rate[False], strict=True)]
+        on = res[True]
+        out[name] = {
+            "n_grasps": len(T),
+            "rounds": rounds,
+            "on_closings_per_s": float(np.median(rate[True])),
+            "off_closings_per_s": float(np.median(rate[False])),
+            "ratio_on_off_median": float(np.median(ratio)),
+            "iterations_on": int(on.n_iterations),
+            "iterations_off": int(res[False].n_iterations),
+            "pairs": int(len(on.self_pairs)),
+            "grasps_with_self_contact": int(on.self_contact.any(axis=1).sum()),
+            "dofs_stopped_by_self_contact": int((on.stopped == "self_contact").sum()),
+        }
+    return out
+
+
 def _child_autograsp(src: str, quick: bool, seed: int) -> dict:
     """One subprocess with ``src`` first on PYTHONPATH: its ``bench_autograsp`` figures."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([src, os.path.dirname(__file__)]))
@@ -276,12 +332,18 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--rounds", type=int, default=5, help="alternations with --reference (5)")
     ap.add_argument("--only-reference", action="store_true", help="skip the other sections")
+    ap.add_argument(
+        "--only-self-collision", action="store_true", help="only the self-collision section"
+    )
     args = ap.parse_args(argv)
     report = {"benchmark": "grasp", "machine": machine()}
-    if not args.only_reference:
+    if args.only_self_collision:
+        report["self_collision"] = bench_self_collision(quick=args.quick, seed=args.seed)
+    elif not args.only_reference:
         report["epsilon"] = bench_epsilon(quick=args.quick, seed=args.seed)
         report["autograsp"] = bench_autograsp(quick=args.quick, seed=args.seed)
         report["expected_epsilon"] = bench_expected_epsilon(quick=args.quick, seed=args.seed)
+        report["self_collision"] = bench_self_collision(quick=args.quick, seed=args.seed)
     if args.reference:
         report["reference"] = bench_reference(
             args.reference, args.rounds, quick=args.quick, seed=args.seed
