@@ -34,6 +34,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient")
     p.add_argument("--png", default=None, help="write a picture of the closed grasp")
+    p.add_argument(
+        "--no-self-collision",
+        action="store_true",
+        help="let links of the hand pass through each other (default: they stop)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -66,7 +71,7 @@ def _run(args) -> int:
                 f"({', '.join(hand.dof_names)}), got {len(args.q)}"
             )
         q0 = np.asarray(args.q, dtype=float)
-    res = close_hand(hand, obj, T, q0)
+    res = close_hand(hand, obj, T, q0, self_collision=not args.no_self_collision)
     c = res.contacts[0]
     print(f"hand {hand.name}, object {obj.name}: {source}")
     print("pose (object frame):")

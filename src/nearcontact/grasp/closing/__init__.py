@@ -84,7 +84,7 @@ Tolerance
     ``threshold / 2`` for the shape library.
 
 Limits
-    Hand self-collision (finger-finger, finger-palm) is not checked (see "Extending"). Objects are fixed
+    Objects are fixed
     (no push, as in the paper). Smooth object bulges narrower than the link sample
     spacing are not guarded. Object features deeper than ``band`` inside a link at the
     start are not seen by the guard (only by the link samples). ``near_contact_gap``
@@ -100,6 +100,7 @@ Modules
       and safe step) and :func:`~.bounds.link_distance` (best-first distance);
     * :mod:`.advance` -- the advancement loop (:func:`~.advance.close_kernel`) over the
       bundles :class:`~.advance.ClosingState` and :class:`~.advance.Drive`;
+    * :mod:`.selfcollision` -- hand self-collision: link pairs, pair distances, safe steps;
     * :mod:`.merging` -- contact rows, patch merging and extreme points;
     * :mod:`.trajectory` -- closing times, trajectory, near-contact configuration;
     * :mod:`.compliant` -- the compliant phase of parallel jaws (jaw detection, the
@@ -130,16 +131,14 @@ Compliant closing of parallel jaws (:mod:`.compliant`)
     report the pose change; ``q``, contacts and link distances are those at the end;
     the trajectory and the near-contact configuration stay the rigid phase's.
 
-Extending
-    * **Hand self-collision** (links of different fingers, finger and palm stop on
-      contact; adjacent links excluded). The links' exact grids are already built
-      (``HandGeometry.link_grid``, a :class:`~nearcontact.geometry.exact.MeshGrid` with
-      one mesh per link, used today for the object-feature guard). A term in
-      :func:`~.advance._evaluate_links` would bound each moving link's distance to the
-      other links (its samples in their frames against their grids, pairs from
-      ``HandModel.kinematic_arrays.parent/child`` excluding adjacent ones) and lower
-      ``dl`` / ``taul`` as the object distance does; the contact logic then stops the
-      DOFs as for an object contact.
+Hand self-collision (:mod:`.selfcollision`)
+    With ``self_collision`` on (the default, as GraspIt!) links of different fingers and
+    finger links against the palm stop on each other as on the object (adjacent links
+    and links of one finger's chain excluded; pairs within the threshold at the
+    pre-shape ignored for that grasp). Self contacts stop DOFs with the reason
+    ``"self_contact"`` and are reported in ``self_pairs`` / ``self_contact`` /
+    ``self_distance``, not in the contacts; the DOF groups that a pair joins share one
+    clock. ``self_collision=False`` is the closing without it, bit for bit.
 """
 
 from .api import close_hand, link_distances

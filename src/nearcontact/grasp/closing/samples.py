@@ -226,7 +226,7 @@ def dof_groups(hand) -> tuple[np.ndarray, int, np.ndarray]:
 class HandGeometry:
     """Everything the closing derives from one hand (for one band): samples, speed
     bounds, DOF groups, and the links' exact grids (the guard against object features,
-    and the distance term a hand self-collision check would use)."""
+    and the pair distances of hand self-collision, :mod:`.selfcollision`)."""
 
     def __init__(self, hand, band: float):
         self.hand = hand
