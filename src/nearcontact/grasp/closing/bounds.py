@@ -138,33 +138,36 @@ def _exact_or_bound(x, y, z, s, lb, a, band, og):
 
 
 # ======================================================================= clusters
-# The per-point loops read every bundle field once, before the loop: in hot loops each
-# read of an array field of a bundle can cost a reference-count update that numba does
-# not prune (measured: twice the time of the whole distance search).
+# The cluster helpers take arrays and a tuple of floats, never a bundle: they are
+# inlined into the loops over clusters, and every read of a bundle's array field there
+# costs a reference-count update (an atomic increment and decrement) per cluster that
+# numba does not prune. The callers read the bundles once, before their loops, and
+# pass the object's floats as one tuple (:func:`object_scalars`). Measured (issue 13,
+# docs/results/restructure.md): the link-distance kernel back to 9f28931's time.
 @njit(cache=True, inline="always")
-def bound_cluster(T, k, hs, ob, og, pscr):
+def object_scalars(ob):
+    """``(o0, o1, o2, inv_h, eps, band)``: the object's TSDF origin, 1 / voxel size,
+    interpolation bound and band (floats, free to pass into hot loops)."""
+    origin = ob.origin
+    return (origin[0], origin[1], origin[2], ob.inv_h, ob.eps, ob.band)
+
+
+@njit(cache=True, inline="always")
+def bound_cluster(T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr):
     """``(bound, flag)`` of cluster ``k`` at pose ``T``: its centre's bound minus its
     radius when beyond the band (:data:`CLUSTER_FINAL`), else the minimum of its points'
     bounds; points that may be within the band get their TSDF value in ``pscr`` (the
-    others ``inf``) and the cluster is :data:`CLUSTER_PENDING` if there is one."""
-    x, y, z = xform(T, hs.cl_center, k)
-    band = ob.band
-    lbc = coarse_bound(x, y, z, ob, og) - hs.cl_radius[k]
+    others ``inf``) and the cluster is :data:`CLUSTER_PENDING` if there is one.
+
+    The samples' arrays (:class:`~.samples.HandSamples` fields), the object's box
+    ``alo[0]..ahi[0]`` and TSDF ``tv``, ``sc`` = :func:`object_scalars`.
+    """
+    o0, o1, o2, inv_h, eps, band = sc
+    x, y, z = xform(T, cl_center, k)
+    a, lb, _ = point_bounds(x, y, z, alo, ahi, tv, o0, o1, o2, inv_h, eps)
+    lbc = max(a, lb) - cl_radius[k]
     if lbc > band:
         return lbc, CLUSTER_FINAL
-    pts, cl_start, alo, ahi, tv, origin = (
-        hs.pts,
-        hs.cl_start,
-        og.aabb_lo,
-        og.aabb_hi,
-        ob.values,
-        ob.origin,
-    )
-    o0 = origin[0]
-    o1 = origin[1]
-    o2 = origin[2]
-    inv_h = ob.inv_h
-    eps = ob.eps
     flag = CLUSTER_FINAL
     dk = np.inf
     for m in range(cl_start[k], cl_start[k + 1]):
@@ -182,22 +185,11 @@ def bound_cluster(T, k, hs, ob, og, pscr):
 
 
 @njit(cache=True, inline="always")
-def refine_cluster(T, k, hs, ob, og, pscr):
-    """The final value of a pending cluster: exact distances of its pending points."""
-    pts, cl_start, alo, ahi, tv, origin = (
-        hs.pts,
-        hs.cl_start,
-        og.aabb_lo,
-        og.aabb_hi,
-        ob.values,
-        ob.origin,
-    )
-    o0 = origin[0]
-    o1 = origin[1]
-    o2 = origin[2]
-    inv_h = ob.inv_h
-    eps = ob.eps
-    band = ob.band
+def refine_cluster(T, k, pts, cl_start, alo, ahi, tv, sc, og, pscr):
+    """The final value of a pending cluster: exact distances of its pending points
+    (arguments as :func:`bound_cluster`; ``og`` the object's grid, read only for the
+    pending points)."""
+    o0, o1, o2, inv_h, eps, band = sc
     dk = np.inf
     for m in range(cl_start[k], cl_start[k + 1]):
         x, y, z = xform(T, pts, m)
@@ -248,18 +240,18 @@ class StepWork(NamedTuple):
     moved: np.ndarray  #: (K,) bound on each cluster's motion since its last evaluation
 
 
-@njit(cache=True)
-def _bound_clusters(T, li, t_skip, half_thr, hs, ob, og, w):
+@njit(cache=True, inline="always")
+def _bound_clusters(T, li, t_skip, half_thr, hs, ob, alo, ahi, w):
     """First pass of :func:`link_step`: every cluster of link ``li`` bounded (or kept at
-    its decayed value); returns the smallest value."""
-    value = w.value
-    moved = w.moved
-    speed = w.speed
-    flag = w.flag
-    pscr = w.pscr
+    its decayed value); returns the smallest value and whether a cluster is pending."""
+    value, moved, speed, flag, pscr = w.value, w.moved, w.speed, w.flag, w.pscr
+    cl_center, cl_radius, pts, cl_start = hs.cl_center, hs.cl_radius, hs.pts, hs.cl_start
+    tv = ob.values
+    sc = object_scalars(ob)
     spacing = hs.spacing[li]
     far = ob.band + spacing
     dmin = np.inf
+    pending = False
     for k in range(hs.link_cl[li], hs.link_cl[li + 1]):
         if t_skip > 0.0:
             # the cluster's last value minus how far it may have moved since is still a
@@ -275,11 +267,15 @@ def _bound_clusters(T, li, t_skip, half_thr, hs, ob, og, w):
                     dmin = lbk
                 continue
             moved[k] = 0.0
-        dk, flag[k] = bound_cluster(T, k, hs, ob, og, pscr)
+        dk, flag[k] = bound_cluster(
+            T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr
+        )
         value[k] = dk
+        if flag[k] == CLUSTER_PENDING:
+            pending = True
         if dk < dmin:
             dmin = dk
-    return dmin
+    return dmin, pending
 
 
 @njit(cache=True, inline="always")
@@ -308,10 +304,9 @@ def _refine_for_step(T, li, sub, half_thr, hs, ob, og, w):
     """Second pass of :func:`link_step`: refine pending clusters in increasing order of
     the step they allow, every one that may touch and then while one allows a smaller
     step than the final clusters do."""
-    value = w.value
-    speed = w.speed
-    flag = w.flag
-    pscr = w.pscr
+    value, speed, flag, pscr = w.value, w.speed, w.flag, w.pscr
+    pts, cl_start, alo, ahi, tv = hs.pts, hs.cl_start, og.aabb_lo, og.aabb_hi, ob.values
+    sc = object_scalars(ob)
     k0 = hs.link_cl[li]
     k1 = hs.link_cl[li + 1]
     tau_ref = np.inf  # smallest step allowed by the clusters already final
@@ -322,7 +317,7 @@ def _refine_for_step(T, li, sub, half_thr, hs, ob, og, w):
         kb, best = _next_pending(k0, k1, sub, half_thr, value, speed, flag)
         if kb < 0 or (best > -np.inf and best >= tau_ref):
             break
-        value[kb] = refine_cluster(T, kb, hs, ob, og, pscr)
+        value[kb] = refine_cluster(T, kb, pts, cl_start, alo, ahi, tv, sc, og, pscr)
         flag[kb] = CLUSTER_FINAL
         if speed[kb] > 0.0:
             tau_ref = min(tau_ref, (value[kb] - sub - half_thr) / speed[kb])
@@ -341,13 +336,14 @@ def link_step(T, li, vlink, t_skip, half_thr, hs, ob, og, lg, w):
     k0 = hs.link_cl[li]
     k1 = hs.link_cl[li + 1]
     band = ob.band
-    dmin = _bound_clusters(T, li, t_skip, half_thr, hs, ob, og, w)
+    dmin, pending = _bound_clusters(T, li, t_skip, half_thr, hs, ob, og.aabb_lo, og.aabb_hi, w)
     # the guard and the spacing term are decided on the bounds; where they say "guard"
     # and the exact values would not, the features are checked and the spacing is not
     # subtracted, which is as safe
     guard = dmin < band + hs.spacing[li]
     sub = 0.0 if guard else hs.spacing[li]
-    _refine_for_step(T, li, sub, half_thr, hs, ob, og, w)
+    if pending:  # (a call passes every array of its bundles: skip it when idle)
+        _refine_for_step(T, li, sub, half_thr, hs, ob, og, w)
     value = w.value
     speed = w.speed
     dmin = np.inf
@@ -402,14 +398,16 @@ def link_distance(T, li, hs, ob, og, lg, w):
     cval = w.cval
     cflag = w.cflag
     pscr = w.pscr
-    gr_start = hs.gr_start
-    gr_center = hs.gr_center
-    gr_radius = hs.gr_radius
+    gr_start, gr_center, gr_radius = hs.gr_start, hs.gr_center, hs.gr_radius
+    cl_center, cl_radius, pts, cl_start = hs.cl_center, hs.cl_radius, hs.pts, hs.cl_start
+    alo, ahi, tv = og.aabb_lo, og.aabb_hi, ob.values
+    sc = object_scalars(ob)
     g0 = hs.link_gr[li]
     g1 = hs.link_gr[li + 1]
     for g in range(g0, g1):
         x, y, z = xform(T, gr_center, g)
-        gval[g] = coarse_bound(x, y, z, ob, og) - gr_radius[g]
+        a, lb, _ = point_bounds(x, y, z, alo, ahi, tv, sc[0], sc[1], sc[2], sc[3], sc[4])
+        gval[g] = max(a, lb) - gr_radius[g]
     dmin = np.inf
     while True:
         gb = -1  # smallest unopened group
@@ -422,12 +420,14 @@ def link_distance(T, li, hs, ob, og, lg, w):
         if gb >= 0 and (kb < 0 or gv < kv):
             gval[gb] = np.inf  # open group gb: bound its clusters
             for k in range(gr_start[gb], gr_start[gb + 1]):
-                cval[k], cflag[k] = bound_cluster(T, k, hs, ob, og, pscr)
+                cval[k], cflag[k] = bound_cluster(
+                    T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr
+                )
             continue
         if kb < 0:
             break  # the link has no samples
         if cflag[kb] == CLUSTER_PENDING:
-            cval[kb] = refine_cluster(T, kb, hs, ob, og, pscr)
+            cval[kb] = refine_cluster(T, kb, pts, cl_start, alo, ahi, tv, sc, og, pscr)
             cflag[kb] = CLUSTER_FINAL
             continue
         dmin = kv  # the smallest bound is final: the link's distance
