@@ -138,12 +138,14 @@ def _exact_or_bound(x, y, z, s, lb, a, band, og):
 
 
 # ======================================================================= clusters
-# The cluster helpers take arrays and a tuple of floats, never a bundle: they are
-# inlined into the loops over clusters, and every read of a bundle's array field there
-# costs a reference-count update (an atomic increment and decrement) per cluster that
-# numba does not prune. The callers read the bundles once, before their loops, and
-# pass the object's floats as one tuple (:func:`object_scalars`). Measured (issue 13,
-# docs/results/restructure.md): the link-distance kernel back to 9f28931's time.
+# Reference counts in the loops over clusters: every read of a bundle's array field,
+# and every array argument of an inlined helper whose uses span several basic blocks,
+# costs an atomic increment and decrement per cluster that numba does not prune. So
+# the cluster helpers take arrays and a tuple of floats (:func:`object_scalars`),
+# never a bundle; the callers read the bundles once, before their loops; and the
+# points' helper (:func:`bound_points`) is inlined only into the branch of the clusters
+# within the band. Measured (issue 13, docs/results/restructure.md): the closing and
+# link-distance kernels from x1.4 / x1.5 of 9f28931's time to x0.8.
 @njit(cache=True, inline="always")
 def object_scalars(ob):
     """``(o0, o1, o2, inv_h, eps, band)``: the object's TSDF origin, 1 / voxel size,
@@ -153,21 +155,20 @@ def object_scalars(ob):
 
 
 @njit(cache=True, inline="always")
-def bound_cluster(T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr):
-    """``(bound, flag)`` of cluster ``k`` at pose ``T``: its centre's bound minus its
-    radius when beyond the band (:data:`CLUSTER_FINAL`), else the minimum of its points'
-    bounds; points that may be within the band get their TSDF value in ``pscr`` (the
-    others ``inf``) and the cluster is :data:`CLUSTER_PENDING` if there is one.
-
-    The samples' arrays (:class:`~.samples.HandSamples` fields), the object's box
-    ``alo[0]..ahi[0]`` and TSDF ``tv``, ``sc`` = :func:`object_scalars`.
-    """
-    o0, o1, o2, inv_h, eps, band = sc
+def centre_bound(T, k, cl_center, cl_radius, alo, ahi, tv, sc):
+    """Lower bound of cluster ``k`` at pose ``T``: its centre's bound minus its radius
+    (arguments as :func:`bound_points`)."""
     x, y, z = xform(T, cl_center, k)
-    a, lb, _ = point_bounds(x, y, z, alo, ahi, tv, o0, o1, o2, inv_h, eps)
-    lbc = max(a, lb) - cl_radius[k]
-    if lbc > band:
-        return lbc, CLUSTER_FINAL
+    a, lb, _ = point_bounds(x, y, z, alo, ahi, tv, sc[0], sc[1], sc[2], sc[3], sc[4])
+    return max(a, lb) - cl_radius[k]
+
+
+@njit(cache=True, inline="always")
+def bound_points(T, k, pts, cl_start, alo, ahi, tv, sc, pscr):
+    """``(bound, flag)`` of cluster ``k`` from its points: the minimum of their bounds;
+    points that may be within the band get their TSDF value in ``pscr`` (the others
+    ``inf``) and the cluster is :data:`CLUSTER_PENDING` if there is one."""
+    o0, o1, o2, inv_h, eps, band = sc
     flag = CLUSTER_FINAL
     dk = np.inf
     for m in range(cl_start[k], cl_start[k + 1]):
@@ -187,7 +188,7 @@ def bound_cluster(T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, p
 @njit(cache=True, inline="always")
 def refine_cluster(T, k, pts, cl_start, alo, ahi, tv, sc, og, pscr):
     """The final value of a pending cluster: exact distances of its pending points
-    (arguments as :func:`bound_cluster`; ``og`` the object's grid, read only for the
+    (arguments as :func:`bound_points`; ``og`` the object's grid, read only for the
     pending points)."""
     o0, o1, o2, inv_h, eps, band = sc
     dk = np.inf
@@ -267,9 +268,12 @@ def _bound_clusters(T, li, t_skip, half_thr, hs, ob, alo, ahi, w):
                     dmin = lbk
                 continue
             moved[k] = 0.0
-        dk, flag[k] = bound_cluster(
-            T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr
-        )
+        # centre, then points: the points' helper is inlined only into the branch that
+        # needs it, which keeps its arrays' reference counts off the far clusters' path
+        dk = centre_bound(T, k, cl_center, cl_radius, alo, ahi, tv, sc)
+        flag[k] = CLUSTER_FINAL
+        if not dk > sc[5]:  # not "<=": a NaN bound takes the points path
+            dk, flag[k] = bound_points(T, k, pts, cl_start, alo, ahi, tv, sc, pscr)
         value[k] = dk
         if flag[k] == CLUSTER_PENDING:
             pending = True
@@ -420,9 +424,11 @@ def link_distance(T, li, hs, ob, og, lg, w):
         if gb >= 0 and (kb < 0 or gv < kv):
             gval[gb] = np.inf  # open group gb: bound its clusters
             for k in range(gr_start[gb], gr_start[gb + 1]):
-                cval[k], cflag[k] = bound_cluster(
-                    T, k, cl_center, cl_radius, pts, cl_start, alo, ahi, tv, sc, pscr
-                )
+                dk = centre_bound(T, k, cl_center, cl_radius, alo, ahi, tv, sc)
+                cflag[k] = CLUSTER_FINAL
+                if not dk > sc[5]:  # not "<=": a NaN bound takes the points path
+                    dk, cflag[k] = bound_points(T, k, pts, cl_start, alo, ahi, tv, sc, pscr)
+                cval[k] = dk
             continue
         if kb < 0:
             break  # the link has no samples
