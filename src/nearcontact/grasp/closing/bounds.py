@@ -327,7 +327,10 @@ def _refine_for_step(T, li, sub, half_thr, hs, ob, og, w):
             tau_ref = min(tau_ref, (value[kb] - sub - half_thr) / speed[kb])
 
 
-@njit(cache=True)
+# inlined into advance._evaluate_links: a call per link and iteration increments the
+# reference counts of its arrays, shared by the threads (measured, 2 threads, 2,000
+# closings: advancement kernel 2.25-2.72 -> 1.46-1.49 CPU s; docs/results/restructure.md)
+@njit(cache=True, inline="always")
 def link_step(T, li, vlink, t_skip, half_thr, hs, ob, og, lg, w):
     """One link at pose ``T`` (3 x 4, object frame): ``(distance lower bound, safe step)``.
 
