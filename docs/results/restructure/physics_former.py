@@ -1,7 +1,11 @@
 """Restructure-only physics speed: the 4 ms trial of benchmarks/physics.py, this tree with
 the former contact settings vs 9f28931 with its defaults. argv: mode (ref|this)."""
 
-import sys, time, json, importlib.util
+import importlib.util
+import json
+import sys
+import time
+
 import numpy as np
 
 mode = sys.argv[1]
