@@ -1,5 +1,15 @@
-"""Restructure-only physics speed: the 4 ms trial of benchmarks/physics.py, this tree with
-the former contact settings vs 9f28931 with its defaults. argv: mode (ref|this)."""
+"""Restructure-only physics speed (issue 13): the 4 ms trial of benchmarks/physics.py
+(Barrett, cylinder-m nominal grasp, 4 s shake, warm-up then the median of 3), run with
+PYTHONPATH on a tree. A tree with nearcontact.sim runs with the former contact settings
+(grip 15 N, contact_timeconst 0.02, no no-slip, no speed limit: issue 17 changed the
+defaults on purpose), a tree from before it (9f28931) with its own defaults, so both
+simulate the same physics. argv: a label for the JSON line.
+
+    for i in 1 2 3; do
+      PYTHONPATH=/path/to/9f28931/src python physics_former.py ref
+      PYTHONPATH=src python physics_former.py this
+    done
+"""
 
 import importlib.util
 import json
@@ -8,9 +18,10 @@ import time
 
 import numpy as np
 
-mode = sys.argv[1]
 import nearcontact
 from nearcontact.grasp.paper_grasps import paper_grasp_set
+
+mode = sys.argv[1]
 
 if importlib.util.find_spec("nearcontact.sim") is not None:
     from nearcontact.sim import shake_test
