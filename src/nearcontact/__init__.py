@@ -17,6 +17,10 @@ import importlib
 
 __version__ = "0.1.0"
 
+from ._numbacache import guard as _guard_numba_cache  # noqa: E402
+
+_guard_numba_cache()  # stale kernels after a source change: see _numbacache
+
 # public name -> module (relative to this package) that defines it
 _LAZY = {
     # errors
