@@ -8,6 +8,7 @@ import numpy as np
 from nearcontact.data import generate as G
 from nearcontact.data.config import load_config
 from nearcontact.data.loaders import load_hand_for, load_object_for
+from labels_only import grasp_variations  # this folder (the script's own path)
 from nearcontact.grasp.quality import epsilon, epsilon_batch, graspit_torque_scale
 from nearcontact.grasp.contact_model import mattress_patch_radius
 
@@ -21,18 +22,9 @@ rows = {k: [] for k in ["label", "obj", "coll", "both", "ncontacts"] + names + [
 t0 = time.time()
 for oi, ocfg in enumerate(cfg["objects"]):
     obj = load_object_for(ocfg, hand.span)
-    nom = G._nominal(cfg, hand, obj, hcfg, ocfg)
-    noise = G.noise_model(hand, cfg, hcfg)
     ts = graspit_torque_scale(obj.mesh, obj.center_of_mass)
     kw = dict(center=obj.center_of_mass, torque_scale=ts)
-    for g in range(len(nom.q0)):
-        rng = G.seeded_rng(cfg["seed"], f"grasp/{hcfg['name']}/{ocfg['name']}/{g}")
-        Ts, qs = [], []
-        for a, b, T, q in G.variation_batches(noise, nom.T_object_hand[g], nom.q0[g], rng, hand.dof_limits, 10**6):
-            Ts.append(T); qs.append(q)
-        T = np.concatenate(Ts); q = np.concatenate(qs)
-        keep = np.sort(np.random.default_rng(12345 + oi).choice(len(T), int(round(frac * len(T))), replace=False))
-        T, q = T[keep], q[keep]
+    for g, T, q in grasp_variations(cfg, hand, obj, hcfg, ocfg, oi, frac):
         tc = time.time()
         res = G._close(hand, obj, T, q, trajectory=False)
         tc = time.time() - tc; te = time.time()

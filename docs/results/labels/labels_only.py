@@ -13,13 +13,12 @@ from nearcontact.data import generate as G
 from nearcontact.data.config import load_config
 from nearcontact.data.loaders import load_hand_for, load_object_for
 
-def one(args):
-    cfg, hi, oi, frac = args
-    hcfg, ocfg = cfg["hands"][hi], cfg["objects"][oi]
-    hand = load_hand_for(hcfg); obj = load_object_for(ocfg, hand.span)
+def grasp_variations(cfg, hand, obj, hcfg, ocfg, oi, frac):
+    """Per nominal grasp ``g`` of one hand x object: ``(g, T (n, 4, 4), q (n, n_dof))``, a
+    seeded ``frac`` of its variations (all are drawn, as `nearcontact generate` draws
+    them, so the kept rows are rows of the full set)."""
     nom = G._nominal(cfg, hand, obj, hcfg, ocfg)
     noise = G.noise_model(hand, cfg, hcfg)
-    eps_all, rs_all = [], []
     for g in range(len(nom.q0)):
         rng = G.seeded_rng(cfg["seed"], f"grasp/{hcfg['name']}/{ocfg['name']}/{g}")
         Ts, qs = [], []
@@ -29,6 +28,15 @@ def one(args):
         if frac < 1:
             keep = np.sort(np.random.default_rng(12345 + oi).choice(len(T), int(round(frac * len(T))), replace=False))
             T, q = T[keep], q[keep]
+        yield g, T, q
+
+
+def one(args):
+    cfg, hi, oi, frac = args
+    hcfg, ocfg = cfg["hands"][hi], cfg["objects"][oi]
+    hand = load_hand_for(hcfg); obj = load_object_for(ocfg, hand.span)
+    eps_all, rs_all = [], []
+    for g, T, q in grasp_variations(cfg, hand, obj, hcfg, ocfg, oi, frac):
         for s in range(0, len(T), 256):
             res = G._close(hand, obj, T[s:s+256], q[s:s+256], trajectory=False)
             e, r = G._epsilon_values(res.contacts, obj, cfg["label"], hand)
