@@ -38,6 +38,7 @@ Run: ``python benchmarks/grasp.py [--quick] [--reference SRC [--rounds N]
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import subprocess
@@ -159,23 +160,36 @@ def _barrett_cage_setup(n, seed):
     return hand, obj, T0, T[:n], q[:n]
 
 
-def bench_autograsp(quick: bool = False, seed: int = 0) -> dict:
+def _self_collision_kwargs(close_hand, self_collision) -> dict:
+    """``close_hand`` keywords for ``self_collision`` (None: the tree's default); a tree from
+    before self-collision takes no such keyword and has none."""
+    if self_collision is None or "self_collision" not in inspect.signature(close_hand).parameters:
+        return {}
+    return {"self_collision": bool(self_collision)}
+
+
+def bench_autograsp(quick: bool = False, seed: int = 0, self_collision=None) -> dict:
     """Batched Barrett auto-grasp throughput (closings/s), target >= 2,000 on 2 cores.
 
     Method: 2,000 (quick: 400) seeded noise variations (paper noise model, Barrett
     sigmas) of a power grasp of sphere-s, closed in one batch by ``close_hand`` with
     the default contact merging and without trajectory recording; warm-up call first
     (JIT, cached link/object structures), then the median of ``repeat`` runs.
+    ``self_collision``: None runs the library default (on since issue 14); the
+    ``--reference`` comparison passes False, so that both trees close with the same
+    semantics (a tree from before issue 14 has no self-collision; its cost is
+    ``bench_self_collision``'s).
     """
     from nearcontact.grasp.closing import close_hand
 
     n = 400 if quick else 2000
     hand, obj, _, T, q = _barrett_cage_setup(n, seed)
-    close_hand(hand, obj, T[:20], q[:20])  # warm-up: JIT + cached structures
+    kw = _self_collision_kwargs(close_hand, self_collision)
+    close_hand(hand, obj, T[:20], q[:20], **kw)  # warm-up: JIT + cached structures
     walls, cpus, res = [], [], None
     for _ in range(2 if quick else 3):
         c0, t0 = time.process_time(), time.perf_counter()
-        res = close_hand(hand, obj, T, q, record_trajectory=False)
+        res = close_hand(hand, obj, T, q, record_trajectory=False, **kw)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     walls.sort()
@@ -193,6 +207,7 @@ def bench_autograsp(quick: bool = False, seed: int = 0) -> dict:
         "target_closings_per_s": 2000,
         "iterations": int(res.n_iterations),
         "grasps_with_contacts": n_contact,
+        "self_collision": kw.get("self_collision", "default"),
     }
 
 
@@ -361,7 +376,7 @@ def main(argv=None) -> int:
     if argv[:1] == ["--autograsp-only"]:  # a child of --reference: one JSON line
         import nearcontact
 
-        rec = bench_autograsp(quick=bool(int(argv[1])), seed=int(argv[2]))
+        rec = bench_autograsp(quick=bool(int(argv[1])), seed=int(argv[2]), self_collision=False)
         print(json.dumps(rec | {"nearcontact": nearcontact.__file__}, default=float))
         return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
