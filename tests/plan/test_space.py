@@ -131,3 +131,39 @@ def test_start_poses_aim_at_the_offset_point(barrett, cylinder):
     assert isinstance(moved, Candidates) and len(moved) == 20
     assert np.all(np.abs(moved.offset) <= space.max_offset)
     assert np.all((moved.z >= space.preshape.low) & (moved.z <= space.preshape.high))
+
+
+def test_min_standoff_bounds_the_sampled_and_perturbed_standoff(barrett, cylinder):
+    space = SearchSpace.for_grasp(barrett, cylinder, min_standoff=0.008)
+    assert space.min_standoff == 0.008 and space.max_standoff == 0.02
+    assert space.describe()["min_standoff"] == 0.008
+    c = space.sample(400, np.random.default_rng(4))
+    assert c.standoff.min() >= 0.008 and c.standoff.max() <= 0.02
+    assert c.standoff.min() < 0.009 and c.standoff.max() > 0.019  # the whole interval
+    moved = space.perturb(c, 0.5, np.random.default_rng(5))
+    assert moved.standoff.min() == 0.008 and moved.standoff.max() <= 0.02  # clipped at it
+    # a lower bound above the upper one: the interval is that one standoff
+    fixed = SearchSpace.for_grasp(barrett, cylinder, min_standoff=0.03)
+    assert fixed.max_standoff == 0.03
+    np.testing.assert_array_equal(fixed.sample(10, np.random.default_rng(6)).standoff, 0.03)
+
+
+def test_min_standoff_zero_draws_what_the_space_without_it_draws(barrett, cylinder):
+    a = SearchSpace.for_grasp(barrett, cylinder)
+    b = SearchSpace.for_grasp(barrett, cylinder, min_standoff=0.0)
+    ca, cb = a.sample(50, np.random.default_rng(7)), b.sample(50, np.random.default_rng(7))
+    np.testing.assert_array_equal(ca.standoff, cb.standoff)
+    # perturbation of the standoff: sigma = scale * max_standoff, as before the bound
+    ma = a.perturb(ca, 0.25, np.random.default_rng(8))
+    noise = np.random.default_rng(8)
+    noise.normal(size=(50, a.preshape.dim))  # the draws perturb makes first: pre-shape,
+    perturb_rotations(ca.R, 0.15, noise)  # rotation, offset
+    noise.normal(0.0, 0.25 * a.max_offset + 1e-12, (50, 2))
+    want = np.clip(ca.standoff + noise.normal(0.0, 0.25 * 0.02 + 1e-12, 50), 0.0, 0.02)
+    np.testing.assert_array_equal(ma.standoff, want)
+
+
+@pytest.mark.parametrize("bad", [-0.001, math.nan, math.inf, "5mm", True])
+def test_bad_min_standoff_is_refused(barrett, cylinder, bad):
+    with pytest.raises(ConfigurationError, match="min_standoff"):
+        SearchSpace.for_grasp(barrett, cylinder, min_standoff=bad)

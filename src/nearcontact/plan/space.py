@@ -16,7 +16,9 @@ A candidate grasp is the tuple
     :func:`~nearcontact.grasp.sampling.nominal_grasps`).
 ``standoff`` metres
     Extra back-off along ``-z`` from the closest collision-free pre-grasp on the
-    approach line, in ``[0, max_standoff]`` (default 2 cm). The pre-grasp itself is
+    approach line, in ``[min_standoff, max(min_standoff, max_standoff)]`` (default
+    ``[0, 2 cm]``; a ``min_standoff`` above the pose noise a grasp will be executed
+    with keeps the open hand clear of the object under that noise). The pre-grasp itself is
     :func:`~nearcontact.grasp.sampling.place_grasps`, the placement step of the
     nominal grasps: palm 5 mm before the surface, backed off until every link of the
     open hand is 1 mm clear of the object (and, with a table, the hand clear of it).
@@ -326,6 +328,17 @@ def approach_roll(R) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- candidates
+def _metres(name: str, value) -> float:
+    """``value`` as a finite length >= 0 (metres), else a :class:`ConfigurationError`."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not (math.isfinite(v) and v >= 0):
+        raise ConfigurationError(f"{name} must be a finite length >= 0 metres, got {value!r}")
+    return v
+
+
 @dataclass
 class Candidates:
     """A batch of candidate parameters (module docstring).
@@ -364,28 +377,38 @@ class SearchSpace:
     preshape : PreshapeSpace
     max_offset : float, metres
     max_standoff : float, metres
+        Upper bound of the standoff (never below ``min_standoff``).
     max_approach_z : float
         Largest ``+z`` component of the approach direction of the initial population
         (1: the whole sphere; with a table 0.25: from above or the side, up to ~15 deg
         upward).
+    min_standoff : float, metres
+        Lower bound of the standoff (0: the pre-grasp may sit at the placement's 1 mm
+        clearance).
     """
 
     preshape: PreshapeSpace
     max_offset: float
     max_standoff: float
     max_approach_z: float = 1.0
+    min_standoff: float = 0.0
 
     @classmethod
     def for_grasp(
-        cls, hand, obj, *, max_offset=None, max_standoff=0.02, table=False, preshape_bounds=None
-    ) -> SearchSpace:
+        cls, hand, obj, *, max_offset=None, max_standoff=0.02, min_standoff=0.0, table=False,
+        preshape_bounds=None,
+    ) -> SearchSpace:  # fmt: skip
+        """The space of ``hand`` around ``obj``: offsets up to ``max_offset`` (metres,
+        default ``0.25 * obj.max_radius``), standoffs in ``[min_standoff,
+        max(min_standoff, max_standoff)]`` (metres), the approach cap of a table and the
+        pre-shape space with ``preshape_bounds`` (:func:`preshape_space`). A bound that is
+        negative or not finite is a :class:`ConfigurationError`."""
         off = 0.25 * float(obj.max_radius) if max_offset is None else float(max_offset)
         if not (np.isfinite(off) and off >= 0):
             raise ConfigurationError(f"max_offset must be >= 0 metres, got {max_offset!r}")
-        if not (np.isfinite(max_standoff) and max_standoff >= 0):
-            raise ConfigurationError(f"max_standoff must be >= 0 metres, got {max_standoff!r}")
+        lo, hi = _metres("min_standoff", min_standoff), _metres("max_standoff", max_standoff)
         ps = preshape_space(hand, preshape_bounds)
-        return cls(ps, off, float(max_standoff), 0.25 if table else 1.0)
+        return cls(ps, off, max(lo, hi), 0.25 if table else 1.0, lo)
 
     def sample(self, n: int, rng) -> Candidates:
         """``n`` candidates drawn uniformly over the space."""
@@ -393,16 +416,17 @@ class SearchSpace:
         return Candidates(
             random_rotations(n, rng, self.max_approach_z),
             rng.uniform(-self.max_offset, self.max_offset, size=(n, 2)),
-            rng.uniform(0.0, self.max_standoff, size=n),
+            rng.uniform(self.min_standoff, self.max_standoff, size=n),
             self.preshape.sample(n, rng),
         )
 
     def perturb(self, parents: Candidates, scale: float, rng) -> Candidates:
         """Gaussian moves of ``parents``: rotation ``sigma = 0.6 * scale`` rad, offset
-        ``scale * max_offset``, standoff ``scale * max_standoff``, pre-shape ``scale`` times
-        each coordinate's range; clipped to the bounds."""
+        ``scale * max_offset``, standoff ``scale * (max_standoff - min_standoff)``,
+        pre-shape ``scale`` times each coordinate's range; clipped to the bounds."""
         n = len(parents)
         ps = self.preshape
+        standoff_range = self.max_standoff - self.min_standoff  # exact for min 0
         z = parents.z + rng.normal(size=(n, ps.dim)) * (scale * (ps.high - ps.low))
         return Candidates(
             perturb_rotations(parents.R, 0.6 * scale, rng),
@@ -412,8 +436,8 @@ class SearchSpace:
                 self.max_offset,
             ),
             np.clip(
-                parents.standoff + rng.normal(0.0, scale * self.max_standoff + 1e-12, n),
-                0.0,
+                parents.standoff + rng.normal(0.0, scale * standoff_range + 1e-12, n),
+                self.min_standoff,
                 self.max_standoff,
             ),
             np.clip(z, ps.low, ps.high),
@@ -435,6 +459,7 @@ class SearchSpace:
         return {
             "preshape": self.preshape.describe(),
             "max_offset": self.max_offset,
+            "min_standoff": self.min_standoff,
             "max_standoff": self.max_standoff,
             "max_approach_z": self.max_approach_z,
         }
