@@ -23,6 +23,21 @@ def test_plan_cli_writes_json_png_and_hdf5(tmp_path, capsys):
     assert (out / "grasps.png").stat().st_size > 1000 and (out / "grasps.h5").is_file()
 
 
+def test_plan_cli_restarts_and_min_standoff(tmp_path, capsys):
+    out = tmp_path / "plan"
+    rc = main(["plan", "--hand", "barrett", "--object", "cylinder-m", "--metric", "epsilon",
+               "--budget", "20", "--generations", "2", "--table", "--restarts", "2",
+               "--min-standoff", "0.006", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "20 candidates in 2 generations x 2 restarts" in text
+    d = json.loads((out / "grasps.json").read_text())
+    assert d["meta"]["restarts"] == 2 and d["meta"]["restart_budgets"] == [10, 10]
+    assert d["meta"]["space"]["min_standoff"] == 0.006
+    assert {g["restart"] for g in d["grasps"]} <= {0, 1} and d["grasps"]
+    assert min(g["standoff"] for g in d["grasps"]) >= 0.006
+
+
 @pytest.mark.slow
 def test_plan_cli_check_physics_prints_and_writes_the_outcomes(tmp_path, capsys):
     pytest.importorskip("mujoco")
@@ -38,6 +53,19 @@ def test_plan_cli_check_physics_prints_and_writes_the_outcomes(tmp_path, capsys)
     assert len(shaken) == 2 and all(g["physics_held"] in (0.0, 1.0) for g in shaken)
 
 
+@pytest.mark.slow
+def test_plan_cli_check_diverse_prints_the_chosen_set(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    out = tmp_path / "plan"
+    rc = main(["plan", "--hand", "barrett", "--object", "cylinder-m", "--metric", "epsilon",
+               "--budget", "10", "--generations", "2", "--table", "--check-physics", "2",
+               "--check-diverse", "0.5", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    assert "shaken: 2 of approaches >= 0.5 rad apart (" in capsys.readouterr().out
+    m = json.loads((out / "grasps.json").read_text())["meta"]
+    assert m["physics_diverse"] == 0.5 and len(m["physics_chosen"]) == 2
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -49,6 +77,10 @@ def test_plan_cli_check_physics_prints_and_writes_the_outcomes(tmp_path, capsys)
         (["--object", "no-such-shape"], "neither a mesh file nor a shape name"),
         (["--check-physics", "-1"], "physics_check must be an integer >= 0"),
         (["--check-physics", "2", "--physics-trials", "0"], "physics_trials must be"),
+        (["--restarts", "0"], "restarts must be an integer >= 1"),
+        (["--restarts", "3"], "fewer than 2 per generation"),  # budget 4
+        (["--min-standoff", "-0.001"], "min_standoff must be a finite length >= 0"),
+        (["--check-diverse", "-1"], "physics_diverse must be a finite angle >= 0"),
     ],
 )
 def test_plan_cli_bad_input_is_a_clean_error(argv, message, capsys):

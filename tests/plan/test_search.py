@@ -12,7 +12,7 @@ from nearcontact.conventions import look_at_transform
 from nearcontact.errors import ConfigurationError
 from nearcontact.grasp.paper_grasps import table_gap
 from nearcontact.plan.metrics import EpsilonMetric
-from nearcontact.plan.search import REASONS, evaluate_candidates
+from nearcontact.plan.search import REASONS, PlanOptions, evaluate_candidates
 from nearcontact.plan.space import Candidates, SearchSpace
 
 
@@ -107,6 +107,13 @@ def test_expected_eps_rescoring_orders_the_head(barrett, cylinder):
         ({"budget": 5, "physics_check": -1}, "physics_check"),
         ({"budget": 5, "physics_check": 2, "physics_trials": 0}, "physics_trials"),
         ({"budget": 5, "physics_options": "noise"}, "physics_options"),
+        ({"budget": 5, "restarts": 0}, "restarts must be an integer >= 1"),
+        ({"budget": 5, "restarts": 2.0}, "restarts must be an integer"),
+        ({"budget": 30, "restarts": 4}, "fewer than 2 per generation"),  # 7 < 2 x 5
+        ({"budget": 5, "min_standoff": -0.001}, "min_standoff"),
+        ({"budget": 5, "min_standoff": math.nan}, "min_standoff"),
+        ({"budget": 5, "physics_diverse": -0.1}, "physics_diverse"),
+        ({"budget": 5, "physics_diverse": math.inf}, "physics_diverse"),
     ],
 )
 def test_bad_arguments_are_refused_before_work(barrett, cylinder, kw, match):
@@ -133,3 +140,79 @@ def test_a_hand_from_a_model_file_plans(shared):
     assert r.hand == hand.name and r.n_candidates == 8
     assert set(r.reason) <= set(REASONS)
     assert r.meta["space"]["preshape"]["kind"] == "generic"
+
+
+PLAN_ARRAYS = ("T_object_hand", "q0", "q", "score", "search_score", "eps", "reason",
+               "generation", "standoff", "ranking")  # fmt: skip
+
+
+def test_default_new_options_are_the_plan_without_them(small_plan, barrett, cylinder):
+    """``restarts=1``, ``min_standoff=0``, ``physics_diverse=0`` reproduce the plan bit for
+    bit: the single run draws from the plan's rng itself (not a child stream), and its
+    first generation is ``SearchSpace.sample`` on that rng, placed and closed."""
+    o = PlanOptions(restarts=1, min_standoff=0.0, physics_diverse=0.0)
+    r = nc.plan_grasps(barrett, cylinder, "epsilon", budget=36, rng=3, n_generations=3,
+                       table=True, options=o)  # fmt: skip
+    for k in PLAN_ARRAYS:
+        np.testing.assert_array_equal(getattr(r, k), getattr(small_plan, k), err_msg=k)
+    assert r.meta["restarts"] == 1 and r.meta["restart_budgets"] == [36]
+    np.testing.assert_array_equal(r.extras["restart"], np.zeros(36))
+    z = r.meta["table_z"]
+    space = SearchSpace.for_grasp(barrett, cylinder, table=True)
+    ev = evaluate_candidates(barrett, cylinder, space, space.sample(12, np.random.default_rng(3)),
+                             EpsilonMetric(), table_z=z)  # fmt: skip
+    np.testing.assert_array_equal(ev["T_object_hand"], r.T_object_hand[:12])
+    np.testing.assert_array_equal(ev["score"], r.score[:12])
+
+
+def test_restarts_pool_independent_runs_deterministically(barrett, cylinder):
+    kw = {"budget": 25, "n_generations": 2, "table": True, "restarts": 2}
+    a = nc.plan_grasps(barrett, cylinder, "epsilon", rng=np.random.default_rng(11), **kw)
+    b = nc.plan_grasps(barrett, cylinder, "epsilon", rng=np.random.default_rng(11), **kw)
+    assert a.n_candidates == 25  # pooled count == budget
+    rs = a.extras["restart"]
+    assert a.meta["restarts"] == 2 and a.meta["restart_budgets"] == [13, 12]
+    assert np.sum(rs == 0) == 13 and np.sum(rs == 1) == 12
+    for r in (0, 1):  # each restart is a whole CEM run: generations 0 and 1
+        assert set(a.generation[rs == r]) == {0, 1}
+    for k in PLAN_ARRAYS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    np.testing.assert_array_equal(a.extras["restart"], b.extras["restart"])
+    # the ranking pools both runs, and the runs are different streams
+    assert set(rs[a.ranking]) == {0, 1}
+    assert not np.allclose(a.approach[rs == 0][:12], a.approach[rs == 1][:12])
+    # ... both different from the single run on the same seed
+    one = nc.plan_grasps(barrett, cylinder, "epsilon", rng=np.random.default_rng(11),
+                         budget=13, n_generations=2, table=True)  # fmt: skip
+    assert not np.allclose(one.approach, a.approach[:13])
+    g = a.best(1)[0]
+    assert g["restart"] == int(rs[a.ranking[0]])  # in the JSON grasps
+
+
+def test_restart_budgets_share_the_budget(barrett, cylinder):
+    r = nc.plan_grasps(barrett, cylinder, "epsilon", budget=31, rng=0, restarts=3)
+    assert r.meta["restart_budgets"] == [11, 10, 10] and r.n_candidates == 31
+    assert r.meta["population"] == 3  # the first restart's: ceil(11 / 5)
+    # 2 per generation is the minimum share: 30 over 3 restarts of 5 generations is not
+    with pytest.raises(ConfigurationError, match="raise budget to >= 30"):
+        nc.plan_grasps(barrett, cylinder, "epsilon", budget=29, rng=0, restarts=3)
+
+
+def test_min_standoff_keeps_the_pre_grasps_backed_off(barrett, cylinder):
+    r = nc.plan_grasps(barrett, cylinder, "epsilon", budget=16, rng=2, n_generations=2,
+                       table=True, min_standoff=0.008)  # fmt: skip
+    assert r.meta["space"]["min_standoff"] == 0.008
+    assert r.standoff.min() >= 0.008 and r.standoff.max() <= 0.02
+    assert len(r) >= 1
+    # the standoff is the back-off from the 1 mm-clear placement: the same candidates at
+    # standoff 0 sit exactly that far further along the approach
+    i = r.ranking
+    space = SearchSpace.for_grasp(barrett, cylinder, table=True)
+    c = Candidates(r.T_object_hand[i, :3, :3].copy(), r.offset[i], np.zeros(len(i)),
+                   r.preshape[i])  # fmt: skip
+    ev = evaluate_candidates(barrett, cylinder, space, c, EpsilonMetric(),
+                             table_z=r.meta["table_z"])  # fmt: skip
+    ok = ev["reason"] == "ok"
+    assert ok.any()
+    back = ev["T_object_hand"][ok, :3, 3] - r.T_object_hand[i[ok], :3, 3]
+    np.testing.assert_allclose(back, r.approach[i[ok]] * r.standoff[i[ok], None], atol=1e-12)

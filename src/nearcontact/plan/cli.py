@@ -1,7 +1,8 @@
 """``nearcontact plan``: search grasps of a hand on an object and rank them.
 
     nearcontact plan --hand H --object O --metric expected-eps|epsilon|cnn:CKPT
-                     [--budget N] [--table] [--check-physics K [--physics-trials T]]
+                     [--budget N] [--restarts R] [--min-standoff M] [--table]
+                     [--check-physics K [--physics-trials T] [--check-diverse RAD]]
                      [--out DIR] [--seed S] ...
 
 Prints the best grasps; with ``--out DIR`` writes ``grasps.json`` (every ranked grasp and
@@ -36,6 +37,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="write JSON, PNG and HDF5 here")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--generations", type=int, default=5, help="CEM generations (5)")
+    p.add_argument("--restarts", type=int, default=1, metavar="R",
+                   help="independent CEM runs sharing the budget, pooled (1)")  # fmt: skip
+    p.add_argument("--min-standoff", type=float, default=0.0, metavar="M",
+                   help="smallest searched standoff in metres, e.g. 0.005 (0)")  # fmt: skip
     p.add_argument(
         "--variations", type=int, default=32, help="noise variations per candidate in search"
     )
@@ -53,6 +58,9 @@ def add_parser(subparsers) -> None:
                    help="shake the K best in MuJoCo and rank the held ones first (0)")  # fmt: skip
     p.add_argument("--physics-trials", type=int, default=1, metavar="T",
                    help="shake trials per checked grasp; > 1 adds pose noise (1)")  # fmt: skip
+    p.add_argument("--check-diverse", type=float, default=0.0, metavar="RAD",
+                   help="shake K grasps whose approaches differ by >= RAD radians (0: the K "
+                        "best)")  # fmt: skip
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient")
     p.add_argument("--top", type=int, default=10, help="grasps printed (10)")
     p.add_argument("--png-top", type=int, default=6, help="grasps drawn in the PNG (6)")
@@ -101,6 +109,8 @@ def _run(args) -> int:
         n_generations=args.generations, n_variations=args.variations, rescore=args.rescore,
         mu=args.mu, cnn_feature=args.cnn_feature, preshape_bounds=bounds or None,
         physics_check=args.check_physics, physics_trials=args.physics_trials,
+        physics_diverse=args.check_diverse, restarts=args.restarts,
+        min_standoff=args.min_standoff,
     )  # fmt: skip
     _print(res, args.top)
     if args.out:
@@ -115,11 +125,16 @@ def _run(args) -> int:
     return 0
 
 
+def _restarts_text(meta) -> str:
+    r = meta.get("restarts", 1)
+    return f" x {r} restarts" if r > 1 else ""
+
+
 def _print(res, top: int) -> None:
     m = res.meta
     print(
         f"{res.hand} on {res.object}, metric {res.metric}: {res.n_candidates} candidates in "
-        f"{m['n_generations']} generations ({m['search_seconds']:.1f} s), "
+        f"{m['n_generations']} generations{_restarts_text(m)} ({m['search_seconds']:.1f} s), "
         f"{int(np.sum(res.reason == 'ok'))} valid, {len(res)} ranked; rejected {res.rejected()}"
     )
     if m.get("rescore"):
@@ -127,8 +142,12 @@ def _print(res, top: int) -> None:
             f"best {m['rescore']} re-scored with the full noise model ({m['rescore_seconds']:.1f} s)"
         )
     if m.get("physics_check"):
+        which = f"the best {m['physics_check']}"
+        if m.get("physics_diverse"):
+            which = (f"{m['physics_check']} of approaches >= {m['physics_diverse']:g} rad apart "
+                     f"({m['physics_n_diverse']} found)")  # fmt: skip
         print(
-            f"shaken: the best {m['physics_check']} x {m['physics_trials']} trial(s) "
+            f"shaken: {which} x {m['physics_trials']} trial(s) "
             f"({m['physics_support']} support), {m['physics_held']} held "
             f"({m['physics_seconds']:.1f} s); held ones ranked first"
         )

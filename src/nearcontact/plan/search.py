@@ -11,6 +11,16 @@ Search: the cross-entropy method (CEM)
     it, 10 % of them (at least one) fresh uniform draws so a missed region can still be
     found. The generations share ``budget`` evenly (``n_generations``, default 5).
 
+Restarts
+    With ``restarts = R > 1`` the search is ``R`` independent CEM runs, each with its
+    own child Generator drawn from the plan's ``rng`` and an equal share of ``budget``
+    (the first ``budget mod R`` runs one candidate more), pooled before the ranking; the
+    extras array ``restart`` says which run found a candidate. Why: at a few hundred
+    candidates one run's optimum depends on the seed -- on cube-m seed 0 converged on
+    tilted fingertip grasps (expected eps 0.043, none held), seed 1 on centred power
+    grasps (0.12-0.16, 10 of 10 held) -- and the pool keeps whichever mode a run finds
+    for the ranking to choose. ``restarts = 1`` is the single run on ``rng`` itself.
+
     Why CEM rather than simulated annealing (GraspIt!'s planner): a CEM generation is a
     *batch* -- its whole population is placed, closed (one batched
     :func:`~nearcontact.close_hand` call) and scored (one batched CNN forward pass or
@@ -42,7 +52,9 @@ Result
     then shaken in MuJoCo (:func:`~nearcontact.plan.shake.physics_check`): held ones
     first, the untested rest, then the shaken failures; ``score`` stays the metric's,
     the extras ``physics_held`` (fraction of trials held, NaN where not shaken) and
-    ``physics_reason`` give the outcome.
+    ``physics_reason`` give the outcome. ``physics_diverse > 0`` (radians) shakes ``K``
+    candidates of different approach directions instead of the ``K`` first
+    (:func:`~nearcontact.plan.shake.diverse_head`).
 """
 
 from __future__ import annotations
@@ -169,14 +181,36 @@ def _distinct(order, T, dist, angle):
     return np.asarray(keep, dtype=np.int64)
 
 
-def _check_physics_args(o) -> None:
-    for name in ("physics_check", "physics_trials"):
+def _check_options(o) -> None:
+    for name in ("physics_check", "physics_trials", "restarts"):
         v = getattr(o, name)
         lo = 0 if name == "physics_check" else 1
         if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= lo):
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {v!r}")
     if o.physics_options is not None and not isinstance(o.physics_options, dict):
         raise ConfigurationError(f"physics_options must be a dict, got {o.physics_options!r}")
+    d = o.physics_diverse
+    number = isinstance(d, (int, float, np.number)) and not isinstance(d, bool)
+    if not (number and np.isfinite(d) and d >= 0):
+        raise ConfigurationError(f"physics_diverse must be a finite angle >= 0 rad, got {d!r}")
+
+
+#: The smallest population per generation a restart's share of the budget may give.
+MIN_POPULATION = 2
+
+
+def _restart_budgets(budget: int, restarts: int, n_generations: int) -> list[int]:
+    """Each restart's share of ``budget`` (the first ``budget mod restarts`` one more);
+    a share under ``MIN_POPULATION`` candidates per generation is a ConfigurationError."""
+    share = [budget // restarts + (1 if r < budget % restarts else 0) for r in range(restarts)]
+    if restarts > 1 and share[-1] < MIN_POPULATION * n_generations:
+        raise ConfigurationError(
+            f"restarts={restarts} leave {share[-1]} of budget {budget} per restart, fewer "
+            f"than {MIN_POPULATION} per generation over {n_generations} generations; raise "
+            f"budget to >= {restarts * MIN_POPULATION * n_generations} or lower restarts / "
+            "n_generations"
+        )
+    return share
 
 
 def _check_args(budget, n_generations, elite_fraction, rescore):
@@ -246,6 +280,33 @@ def _cem(hand, obj, space, m, budget, n_generations, elite_fraction, rng, eval_k
     return _merge(parts), Candidates.concat(cands), np.concatenate(gens), sched
 
 
+def _restarts(hand, obj, space, m, budgets, o, rng, eval_kw):
+    """``len(budgets)`` independent :func:`_cem` runs pooled (module docstring,
+    "Restarts"); returns (evaluations merged, candidates, generation (N,), restart (N,),
+    schedule dict). One restart runs on ``rng`` itself (bit-identical to no restarts)."""
+    if len(budgets) == 1:
+        rngs = [rng]
+    else:  # child streams: one draw of 63-bit entropy each from the plan's rng
+        rngs = [np.random.default_rng(int(s)) for s in rng.integers(0, 2**63, len(budgets))]
+    evs, cands, gens, rst, scheds = [], [], [], [], []
+    for r, (b, child) in enumerate(zip(budgets, rngs, strict=True)):
+        ev, c, g, sched = _cem(hand, obj, space, m, b, o.n_generations, o.elite_fraction,
+                               child, eval_kw)  # fmt: skip
+        if len(budgets) > 1:
+            ok = ev["reason"] == "ok"
+            log.info("restart %d: %d candidates, best %.4g", r, b,
+                     ev["score"][ok].max() if ok.any() else float("nan"))  # fmt: skip
+        evs.append(ev)
+        cands.append(c)
+        gens.append(g)
+        rst.append(np.full(len(g), r, dtype=np.int64))
+        scheds.append(sched)
+    sched = dict(scheds[0])  # the first restart has the largest share
+    sched |= {"restarts": len(budgets), "restart_budgets": [int(b) for b in budgets]}
+    ev = evs[0] if len(evs) == 1 else _merge(evs)
+    return ev, Candidates.concat(cands), np.concatenate(gens), np.concatenate(rst), sched
+
+
 def _rank(hand, obj, m, ev, rescore, noise, mu, distinct_distance, distinct_angle):
     """Ranking (valid, best first, distinct), re-scoring of the top ``rescore`` with the
     full noise model, and the closed epsilon of every ranked candidate (filled into
@@ -291,6 +352,17 @@ class PlanOptions:
     max_offset, max_standoff : float, metres
         Search-space bounds (:class:`~nearcontact.plan.space.SearchSpace`; default
         ``0.25 * max_radius`` and 2 cm).
+    min_standoff : float, metres
+        Lower bound of the searched standoff (0): the standoff is searched in
+        ``[min_standoff, max(min_standoff, max_standoff)]``. The expected eps prefers
+        the smallest standoff, which leaves the open hand 1 mm clear of the object; a
+        bound above the execution's pose noise keeps a perturbed pre-grasp out of the
+        object (at 2 mm / 0.05 rad of noise 26-30 % of the shake trials failed with
+        ``initial_collision``). Finite and >= 0, else a ConfigurationError.
+    restarts : int
+        Independent CEM runs sharing ``budget`` evenly, pooled before the ranking (1;
+        module docstring, "Restarts"). A share under 2 candidates per generation is a
+        ConfigurationError.
     n_variations : int
         Noise variations per candidate during the search for ``expected-eps`` (32;
         :func:`~nearcontact.plan.metrics.search_noise`).
@@ -321,6 +393,13 @@ class PlanOptions:
     physics_options : dict, optional
         Further :class:`~nearcontact.sim.ShakeConfig` fields for the check (e.g.
         ``{"grip_force": 10.0}``).
+    physics_diverse : float, radians
+        0 (default): the check shakes the ``physics_check`` first ranked candidates.
+        > 0: it shakes candidates whose approach directions differ pairwise by at least
+        this angle, taken greedily down the ranking, filled up in rank order when fewer
+        are found (:func:`~nearcontact.plan.shake.diverse_head`): the best ranked
+        grasps are often one mode (on sphere-s all 30 checked were the same equatorial
+        fingertip grasp, none held), so the check finds no held one to promote.
     """
 
     table_z: float | None = None
@@ -341,6 +420,9 @@ class PlanOptions:
     physics_check: int = 0
     physics_trials: int = 1
     physics_options: dict | None = None
+    min_standoff: float = 0.0
+    restarts: int = 1
+    physics_diverse: float = 0.0
 
 
 def _options(options, kwargs) -> PlanOptions:
@@ -401,7 +483,8 @@ def plan_grasps(
 
     o = _options(options, kwargs)
     _check_args(budget, o.n_generations, o.elite_fraction, 0 if o.rescore is None else o.rescore)
-    _check_physics_args(o)
+    _check_options(o)
+    budgets = _restart_budgets(int(budget), int(o.restarts), int(o.n_generations))
     if isinstance(hand, str):
         hand = load_hand(hand)
     if rng is None or isinstance(rng, (int, np.integer)):
@@ -416,7 +499,8 @@ def plan_grasps(
         raise ConfigurationError(f"table_z must be a finite height in metres, got {table_z!r}")
     space = SearchSpace.for_grasp(
         hand, obj, max_offset=o.max_offset, max_standoff=o.max_standoff,
-        table=table_z is not None, preshape_bounds=o.preshape_bounds,
+        min_standoff=o.min_standoff, table=table_z is not None,
+        preshape_bounds=o.preshape_bounds,
     )  # fmt: skip
     m = make_metric(metric, hand, n_variations=o.n_variations, noise=o.noise, mu=o.mu,
                     cnn_feature=o.cnn_feature)  # fmt: skip
@@ -427,8 +511,8 @@ def plan_grasps(
         "table_clearance": o.table_clearance,
         "min_contact_links": o.min_contact_links,
     }
-    ev, allc, gens, sched = _cem(hand, obj, space, m, budget, o.n_generations,
-                                 o.elite_fraction, rng, eval_kw)  # fmt: skip
+    ev, allc, gens, restart, sched = _restarts(hand, obj, space, m, budgets, o, rng, eval_kw)
+    ev["restart"] = restart
     t_search = time.perf_counter() - t0
     t1 = time.perf_counter()
     order, search_score, expected, full = _rank(
@@ -442,7 +526,7 @@ def plan_grasps(
         order, ev["physics_held"], ev["physics_reason"], physics = physics_check(
             hand, obj, ev["T_object_hand"], ev["q0"], order, o.physics_check,
             trials=o.physics_trials, table_z=table_z, seed=int(rng.integers(2**31)),
-            **(o.physics_options or {}),
+            diverse=o.physics_diverse, **(o.physics_options or {}),
         )  # fmt: skip
     approach, roll = approach_roll(allc.R)
     return PlanResult(

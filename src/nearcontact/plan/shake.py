@@ -15,7 +15,7 @@ import logging
 
 import numpy as np
 
-__all__ = ["physics_check", "shake", "shake_grasps", "shake_support"]
+__all__ = ["diverse_head", "physics_check", "shake", "shake_grasps", "shake_support"]
 
 log = logging.getLogger(__name__)
 
@@ -63,10 +63,57 @@ def shake_support(table_z) -> str:
     return "free" if table_z is None else "table"
 
 
+def diverse_head(approach, order, k: int, min_angle: float) -> tuple[np.ndarray, int]:
+    """The ``k`` candidates of ``order`` a mode-diverse physics check shakes.
+
+    Walks ``order`` (best first) and takes a candidate when its approach direction is at
+    least ``min_angle`` from that of every candidate taken so far; when fewer than
+    ``k`` are found, the best remaining ones of ``order`` fill the set. ``min_angle = 0``
+    gives ``order[:k]``.
+
+    Parameters
+    ----------
+    approach : (N, 3) float
+        Approach directions (unit vectors, object frame) of all candidates, indexed by
+        the entries of ``order`` (the hand's ``+z``: ``T_object_hand[:, :3, 2]``).
+    order : (R,) int
+        Ranked candidate indices, best first.
+    k : int
+        How many to choose (at most ``R``).
+    min_angle : float, radians
+        Smallest angle between the approach directions of two greedily taken candidates.
+
+    Returns
+    -------
+    (chosen (min(k, R),) int -- candidate indices in the order they appear in ``order``,
+    n_diverse int -- how many of them the greedy pass took before the filling)
+    """
+    order = np.asarray(order, dtype=np.int64)
+    k = max(0, min(int(k), len(order)))
+    if min_angle <= 0 or k == 0:
+        return order[:k].copy(), k
+    d = np.asarray(approach, dtype=np.float64)[order]
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    cos_max = np.cos(min(float(min_angle), np.pi))
+    taken = np.zeros(len(order), dtype=bool)
+    picked: list[int] = []
+    for j in range(len(order)):
+        if len(picked) == k:
+            break
+        if not picked or np.all(d[picked] @ d[j] <= cos_max + 1e-12):
+            picked.append(j)
+            taken[j] = True
+    n_diverse = len(picked)
+    rest = np.flatnonzero(~taken)[: k - n_diverse]
+    taken[rest] = True
+    return order[np.flatnonzero(taken)], n_diverse
+
+
 def physics_check(hand, obj, T_object_hand, q0, order, k: int, *, trials: int = 1,
-                  table_z=None, seed: int = 0, **kwargs):  # fmt: skip
-    """Shake the ``k`` first candidates of ``order`` and re-rank (the planner's
-    "check in physics", :func:`~nearcontact.plan.search.plan_grasps` ``physics_check``).
+                  table_z=None, seed: int = 0, diverse: float = 0.0, **kwargs):  # fmt: skip
+    """Shake ``k`` candidates of ``order`` -- the ``k`` first, or with ``diverse > 0``
+    the :func:`diverse_head` -- and re-rank (the planner's "check in physics",
+    :func:`~nearcontact.plan.search.plan_grasps` ``physics_check``).
 
     Each checked candidate is shaken ``trials`` times (:func:`shake_grasps`; with more
     than one trial, pose noise ``noise_xyz`` 2 mm / ``noise_rpy`` 0.05 rad unless
@@ -81,12 +128,17 @@ def physics_check(hand, obj, T_object_hand, q0, order, k: int, *, trials: int = 
         Every candidate's pre-grasp (object frame, metres / DOF values).
     order : (R,) int
         Ranked candidate indices, best first.
+    diverse : float, radians
+        0: shake ``order[:k]``. > 0: shake ``k`` candidates whose approach directions
+        (``T_object_hand[:, :3, 2]``) differ pairwise by at least this angle
+        (:func:`diverse_head`; filled up in rank order when fewer are found).
 
     Returns
     -------
     (new order (R,) int, held fraction (N,) float -- NaN where not shaken, reason (N,)
     object -- the commonest outcome of the candidate's trials, ``""`` where not shaken,
-    info dict for the plan's meta)
+    info dict for the plan's meta: ``physics_chosen`` the shaken indices in rank order,
+    ``physics_diverse`` the angle, ``physics_n_diverse`` how many the greedy pass took)
     """
     import time
 
@@ -94,7 +146,8 @@ def physics_check(hand, obj, T_object_hand, q0, order, k: int, *, trials: int = 
     n = len(T_object_hand)
     frac = np.full(n, np.nan)
     reason = np.full(n, "", dtype=object)
-    head = order[: max(0, int(k))]
+    head, n_diverse = diverse_head(T_object_hand[:, :3, 2], order, k, float(diverse))
+    in_head = np.isin(order, head)
     kwargs.setdefault("support", shake_support(table_z))
     if int(trials) > 1:
         kwargs.setdefault("noise_xyz", 0.002)
@@ -110,13 +163,16 @@ def physics_check(hand, obj, T_object_hand, q0, order, k: int, *, trials: int = 
     rank = np.arange(len(head))
     good = frac[head] > 0
     by_held = head[good][np.lexsort((rank[good], -frac[head][good]))]
-    new = np.concatenate([by_held, order[len(head) :], head[~good]]).astype(np.int64)
+    new = np.concatenate([by_held, order[~in_head], head[~good]]).astype(np.int64)
     info = {
         "physics_check": int(len(head)),
         "physics_trials": int(trials),
         "physics_support": kwargs["support"],
         "physics_settings": {k: v for k, v in kwargs.items() if k != "support"},
         "physics_held": int(good.sum()),
+        "physics_diverse": float(diverse),
+        "physics_chosen": [int(i) for i in head],
+        "physics_n_diverse": int(n_diverse),
         "physics_seconds": time.perf_counter() - t0,
     }
     log.info("physics check: %d of %d checked candidates held", good.sum(), len(head))
