@@ -6,12 +6,16 @@ training set holding no sphere at all, and a hexagonal prism written as a mesh f
 
 1. plan with ``--metric`` (default ``cnn:CKPT``), ``--budget`` candidates, table-aware
    (``table=True``: the shake test's table is at the object's lowest vertex; with
-   ``--no-table`` without one, shaken on the free-floating object); ``--cache DIR``
-   keeps the plans (the search does not depend on the physics: a shake-only re-run
-   re-uses them);
+   ``--no-table`` without one, shaken on the free-floating object), ``--restarts R``
+   independent CEM runs sharing the budget and standoffs from ``--min-standoff M``
+   metres (``plan_grasps(restarts=R, min_standoff=M)``); ``--cache DIR`` keeps the
+   plans (the search does not depend on the physics: a shake-only re-run re-uses them;
+   the file name carries the restarts and minimum standoff when not the defaults);
 2. with ``--check-physics K``, the planner's physics check
    (:func:`nearcontact.plan.shake.physics_check`, as ``plan_grasps(physics_check=K,
-   physics_trials=--check-trials)``) re-ranks the plan: held grasps first;
+   physics_trials=--check-trials, physics_diverse=--check-diverse)``) re-ranks the
+   plan: held grasps first; ``--check-diverse RAD`` shakes K grasps whose approach
+   directions differ by >= RAD radians instead of the K best;
 3. shake the metric's 10 best, the physics-checked 10 best and 10 random table-aware
    nominal grasps (:func:`~nearcontact.nominal_grasps`, top and side approaches, as
    datasets with physics draw them) with the default shake test: once at the exact pose
@@ -29,6 +33,7 @@ Targets: planned grasps held in >= 80 % of trials, and >= 2x the random grasps' 
     python benchmarks/plan_validation.py --metric expected-eps --out DIR [--budget 300]
         [--objects a,b,...] [--n-truth 12] [--check-physics 20 --check-trials 3]
         [--trials 5] [--cache DIR] [--no-table] [--grip-force N] [--quick]
+        [--restarts R] [--check-diverse RAD] [--min-standoff M]
     python benchmarks/plan_validation.py --checkpoint CKPT --out DIR ...
 
 ``--n-truth 0`` skips the expected-epsilon truth (shake test only).
@@ -112,21 +117,28 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
     the physics, so a shake-only re-run need not re-plan)."""
     import nearcontact as nc
 
+    tag = (f"_r{args.restarts}" if args.restarts != 1 else "") + (
+        f"_s{args.min_standoff * 1000:g}mm" if args.min_standoff else ""
+    )  # a plan with other search options is another plan (defaults: the old names)
     path = (
-        Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}.npz" if args.cache else None
+        Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}{tag}.npz"
+        if args.cache
+        else None
     )
     if path is not None and path.exists():
         z = np.load(path, allow_pickle=False)
         return {k: z[k] for k in z.files} | {"cached": True}
     t0 = time.perf_counter()
     plan = nc.plan_grasps(hand, obj, metric, args.budget, rng_seed, table=not args.no_table,
-                          rescore=0)  # fmt: skip
+                          rescore=0, restarts=args.restarts,
+                          min_standoff=args.min_standoff)  # fmt: skip
     out = {
         "T_object_hand": plan.T_object_hand,
         "q0": plan.q0,
         "score": plan.score,
         "reason": plan.reason.astype(str),
         "ranking": plan.ranking,
+        "restart": plan.extras["restart"],
         "rejected": np.array(json.dumps(plan.rejected())),
         "seconds": np.array(time.perf_counter() - t0),
     }
@@ -167,7 +179,7 @@ def validate_object(hand, name, metric, args, rng_seed: int) -> dict:
     if args.check_physics:  # the planner's physics check (plan_grasps physics_check=K)
         order, frac, _, check_info = physics_check(
             hand, obj, T_all, q_all, ranking, args.check_physics, trials=args.check_trials,
-            table_z=table_z, seed=rng_seed + 100_000,
+            table_z=table_z, seed=rng_seed + 100_000, diverse=args.check_diverse,
             **({} if args.grip_force is None else {"grip_force": args.grip_force}),
         )  # fmt: skip
         cb = order[:10]
@@ -198,6 +210,7 @@ def validate_object(hand, name, metric, args, rng_seed: int) -> dict:
         "n_valid": int(np.sum(plan["reason"] == "ok")),
         "rejected": json.loads(str(plan["rejected"])),
         "plan_cached": plan["cached"],
+        "planned_restart": _restart_of(plan, best),
         "planned_held": planned["held"],
         "planned_reasons": planned["reasons"],
         "planned_rate": rate(planned["held"]),
@@ -227,15 +240,38 @@ def validate_object(hand, name, metric, args, rng_seed: int) -> dict:
     }
 
 
+def _restart_of(plan, idx) -> list:
+    """The restart each of the candidates ``idx`` came from (``[]``: a cached plan from
+    before restarts, which was one run)."""
+    r = plan.get("restart")
+    return [] if r is None else np.asarray(r)[idx].astype(int).tolist()
+
+
 def _frac(held) -> str:
     return f"{int(np.sum(held))}/{int(np.size(held))}" if np.size(held) else "--"
+
+
+def _search_text(args) -> str:
+    parts = []
+    if args.restarts != 1:
+        parts.append(f"{args.restarts} restarts sharing it")
+    if args.min_standoff:
+        parts.append(f"standoff >= {args.min_standoff * 1000:g} mm")
+    return "".join(f"{p}; " for p in parts)
+
+
+def _checked_text(args) -> str:
+    if args.check_diverse:
+        return f"{args.check_physics} grasps of approaches >= {args.check_diverse:g} rad apart"
+    return f"the {args.check_physics} best"
 
 
 def _markdown(rows, summary, args) -> str:
     lines = [
         f"Metric `{args.metric_label}`, budget {args.budget} candidates per object, "
         f"{'without a table (free-floating object)' if args.no_table else 'table-aware'}; "
-        f"physics check of the {args.check_physics} best x {args.check_trials} trial(s); "
+        f"{_search_text(args)}"
+        f"physics check of {_checked_text(args)} x {args.check_trials} trial(s); "
         f"shaken: the exact pose once, plus {args.trials} perturbed re-trial(s) "
         f"({args.noise_xyz * 1000:g} mm, {args.noise_rpy:g} rad, seeds apart from the check's)"
         f"{'' if args.grip_force is None else f' at grip force {args.grip_force:g} N'}; truth = "
@@ -366,6 +402,24 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--check-trials", type=int, default=1, help="trials per checked grasp (1)")
     ap.add_argument(
+        "--check-diverse",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="the check shakes K grasps whose approaches differ by >= RAD (plan_grasps "
+        "physics_diverse; 0: the K best)",
+    )
+    ap.add_argument(
+        "--restarts", type=int, default=1, help="independent CEM runs sharing the budget (1)"
+    )
+    ap.add_argument(
+        "--min-standoff",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="smallest searched standoff, metres (plan_grasps min_standoff; 0)",
+    )
+    ap.add_argument(
         "--no-table",
         action="store_true",
         help="plan without a table, shake the free-floating object",
@@ -384,8 +438,8 @@ def main(argv=None) -> int:
             ap.error("give --checkpoint (the cnn metric) or --metric")
         args.metric = f"cnn:{args.checkpoint}"
     args.metric_label = "cnn:" + Path(args.checkpoint).name if args.checkpoint else args.metric
-    if args.quick:
-        args.budget, args.n_truth, args.truth_variations = 12, 4, 16
+    if args.quick:  # 12 candidates per restart (restarts refuse < 2 per generation)
+        args.budget, args.n_truth, args.truth_variations = 12 * max(1, args.restarts), 4, 16
         names = [args.objects.split(",")[0] if args.objects else "cylinder-m"]
     elif args.objects:
         names = [s.strip() for s in args.objects.split(",") if s.strip()]
@@ -415,6 +469,9 @@ def main(argv=None) -> int:
         "noise_rpy": args.noise_rpy,
         "check_physics": args.check_physics,
         "check_trials": args.check_trials,
+        "check_diverse": args.check_diverse,
+        "restarts": args.restarts,
+        "min_standoff": args.min_standoff,
         "grip_force": args.grip_force,
         "n_truth": args.n_truth,
         "objects": rows,
