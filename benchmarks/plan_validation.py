@@ -117,8 +117,10 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
     the physics, so a shake-only re-run need not re-plan)."""
     import nearcontact as nc
 
-    tag = (f"_r{args.restarts}" if args.restarts != 1 else "") + (
-        f"_s{args.min_standoff * 1000:g}mm" if args.min_standoff else ""
+    tag = (
+        (f"_r{args.restarts}" if args.restarts != 1 else "")
+        + (f"_s{args.min_standoff * 1000:g}mm" if args.min_standoff else "")
+        + (f"_c{args.clearance * 1000:g}mm" if args.clearance != 0.001 else "")
     )  # a plan with other search options is another plan (defaults: the old names)
     path = (
         Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}{tag}.npz"
@@ -131,7 +133,8 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
     t0 = time.perf_counter()
     plan = nc.plan_grasps(hand, obj, metric, args.budget, rng_seed, table=not args.no_table,
                           rescore=0, restarts=args.restarts,
-                          min_standoff=args.min_standoff)  # fmt: skip
+                          min_standoff=args.min_standoff,
+                          clearance=args.clearance)  # fmt: skip
     out = {
         "T_object_hand": plan.T_object_hand,
         "q0": plan.q0,
@@ -257,6 +260,8 @@ def _search_text(args) -> str:
         parts.append(f"{args.restarts} restarts sharing it")
     if args.min_standoff:
         parts.append(f"standoff >= {args.min_standoff * 1000:g} mm")
+    if args.clearance != 0.001:
+        parts.append(f"open hand placed {args.clearance * 1000:g} mm clear")
     return "".join(f"{p}; " for p in parts)
 
 
@@ -420,6 +425,13 @@ def main(argv=None) -> int:
         help="smallest searched standoff, metres (plan_grasps min_standoff; 0)",
     )
     ap.add_argument(
+        "--clearance",
+        type=float,
+        default=0.001,
+        metavar="C",
+        help="every link of the open hand placed C metres clear (plan_grasps clearance; 0.001)",
+    )
+    ap.add_argument(
         "--no-table",
         action="store_true",
         help="plan without a table, shake the free-floating object",
@@ -472,6 +484,7 @@ def main(argv=None) -> int:
         "check_diverse": args.check_diverse,
         "restarts": args.restarts,
         "min_standoff": args.min_standoff,
+        "clearance": args.clearance,
         "grip_force": args.grip_force,
         "n_truth": args.n_truth,
         "objects": rows,

@@ -113,6 +113,9 @@ def test_expected_eps_rescoring_orders_the_head(barrett, cylinder):
         ({"budget": 5, "min_standoff": -0.001}, "min_standoff"),
         ({"budget": 5, "min_standoff": math.nan}, "min_standoff"),
         ({"budget": 5, "physics_diverse": -0.1}, "physics_diverse"),
+        ({"budget": 5, "clearance": 0.0}, "clearance must be"),
+        ({"budget": 5, "clearance": math.nan}, "clearance must be"),
+        ({"budget": 5, "clearance": True}, "clearance must be"),
         ({"budget": 5, "physics_diverse": math.inf}, "physics_diverse"),
     ],
 )
@@ -216,3 +219,25 @@ def test_min_standoff_keeps_the_pre_grasps_backed_off(barrett, cylinder):
     assert ok.any()
     back = ev["T_object_hand"][ok, :3, 3] - r.T_object_hand[i[ok], :3, 3]
     np.testing.assert_allclose(back, r.approach[i[ok]] * r.standoff[i[ok], None], atol=1e-12)
+
+
+def test_clearance_keeps_every_link_of_the_open_hand_that_far_from_the_object(barrett, cylinder):
+    """``clearance``: the placement backs the open hand off until every link is at least
+    that far from the object (measured here with the hand's own link distances), and the
+    default 1 mm plan is the one ``clearance=0.001`` gives."""
+    from nearcontact.grasp.closing import link_distances
+
+    kw = {"budget": 12, "rng": 5, "n_generations": 2, "table": True}
+    r5 = nc.plan_grasps(barrett, cylinder, "epsilon", clearance=0.005, **kw)
+    assert r5.meta["clearance"] == 0.005
+    i = r5.ranking
+    assert len(i) >= 1
+    # the standoff comes on top of the placement: undo it to test the placement itself
+    T = r5.T_object_hand[i].copy()
+    T[:, :3, 3] += r5.approach[i] * r5.standoff[i, None]
+    d = link_distances(barrett, cylinder, T, r5.q0[i]).min(axis=1)
+    assert d.min() >= 0.005 - 5e-4  # the back-off's tolerance (place_grasps)
+    r1 = nc.plan_grasps(barrett, cylinder, "epsilon", clearance=0.001, **kw)
+    r0 = nc.plan_grasps(barrett, cylinder, "epsilon", **kw)
+    np.testing.assert_array_equal(r1.T_object_hand, r0.T_object_hand)
+    np.testing.assert_array_equal(r1.ranking, r0.ranking)

@@ -1,7 +1,7 @@
 """``nearcontact plan``: search grasps of a hand on an object and rank them.
 
     nearcontact plan --hand H --object O --metric expected-eps|epsilon|cnn:CKPT
-                     [--budget N] [--restarts R] [--min-standoff M] [--table]
+                     [--budget N] [--restarts R] [--min-standoff M] [--clearance C] [--table]
                      [--check-physics K [--physics-trials T] [--check-diverse RAD]]
                      [--out DIR] [--seed S] ...
 
@@ -41,6 +41,9 @@ def add_parser(subparsers) -> None:
                    help="independent CEM runs sharing the budget, pooled (1)")  # fmt: skip
     p.add_argument("--min-standoff", type=float, default=0.0, metavar="M",
                    help="smallest searched standoff in metres, e.g. 0.005 (0)")  # fmt: skip
+    p.add_argument("--clearance", type=float, default=0.001, metavar="C",
+                   help="every link of the open hand placed this far from the object, "
+                        "metres (0.001)")  # fmt: skip
     p.add_argument(
         "--variations", type=int, default=32, help="noise variations per candidate in search"
     )
@@ -110,7 +113,7 @@ def _run(args) -> int:
         mu=args.mu, cnn_feature=args.cnn_feature, preshape_bounds=bounds or None,
         physics_check=args.check_physics, physics_trials=args.physics_trials,
         physics_diverse=args.check_diverse, restarts=args.restarts,
-        min_standoff=args.min_standoff,
+        min_standoff=args.min_standoff, clearance=args.clearance,
     )  # fmt: skip
     _print(res, args.top)
     if args.out:

@@ -88,6 +88,7 @@ def evaluate_candidates(
     table_z: float | None = None,
     table_clearance: float = 0.005,
     min_contact_links: int = 1,
+    clearance: float = 0.001,
 ) -> dict:
     """Place, close and score a batch of candidates (module docstring, "Validity").
 
@@ -95,7 +96,9 @@ def evaluate_candidates(
     pose), ``q0 (B, n_dof)``, ``q (B, n_dof)`` closed (NaN where not closed),
     ``near_contact_q (B, n_dof)``, ``joint_values (B, n_joints)`` closed (breakaway
     included), ``reason (B,)`` object, ``score (B,)``, ``eps`` and ``eps_reason`` (NaN / ``""`` where the metric did not compute them) and the
-    metric's extras (NaN where absent).
+    metric's extras (NaN where absent). ``clearance`` (metres): every link of the open
+    hand is placed at least this far from the object (:func:`~nearcontact.grasp.sampling.
+    place_grasps`, default 1 mm).
     """
     from ..grasp.paper_grasps import table_gap
     from ..grasp.sampling import closing_check, hand_reach, place_grasps
@@ -105,7 +108,7 @@ def evaluate_candidates(
     reach = hand_reach(hand, q0)
     placed = place_grasps(
         hand, obj, space.start_poses(obj, cand, reach), q0, reach=reach, table_z=table_z,
-        table_clearance=table_clearance,
+        table_clearance=table_clearance, clearance=clearance,
     )  # fmt: skip
     T = placed.T_object_hand
     reason = placed.reason.copy()
@@ -193,6 +196,11 @@ def _check_options(o) -> None:
     number = isinstance(d, (int, float, np.number)) and not isinstance(d, bool)
     if not (number and np.isfinite(d) and d >= 0):
         raise ConfigurationError(f"physics_diverse must be a finite angle >= 0 rad, got {d!r}")
+    c = o.clearance
+    if isinstance(c, bool) or not (
+        isinstance(c, (int, float, np.number)) and np.isfinite(c) and c > 0
+    ):
+        raise ConfigurationError(f"clearance must be a finite distance > 0 m, got {c!r}")
 
 
 #: The smallest population per generation a restart's share of the budget may give.
@@ -352,6 +360,13 @@ class PlanOptions:
     max_offset, max_standoff : float, metres
         Search-space bounds (:class:`~nearcontact.plan.space.SearchSpace`; default
         ``0.25 * max_radius`` and 2 cm).
+    clearance : float, metres
+        The placement backs the open hand off along its approach until every link is at
+        least this far from the object (1 mm; :func:`~nearcontact.grasp.sampling.
+        place_grasps`). ``min_standoff`` only moves the palm: under 2 mm / 0.05 rad of
+        pose noise most perturbed pre-grasps that start in collision are distal finger
+        links *beside* the object, 1 mm clear of it; a larger ``clearance`` keeps every
+        link clear (measured in docs/results.md). Finite and > 0.
     min_standoff : float, metres
         Lower bound of the searched standoff (0): the standoff is searched in
         ``[min_standoff, max(min_standoff, max_standoff)]``. The expected eps prefers
@@ -421,6 +436,7 @@ class PlanOptions:
     physics_trials: int = 1
     physics_options: dict | None = None
     min_standoff: float = 0.0
+    clearance: float = 0.001
     restarts: int = 1
     physics_diverse: float = 0.0
 
@@ -510,6 +526,7 @@ def plan_grasps(
         "table_z": table_z,
         "table_clearance": o.table_clearance,
         "min_contact_links": o.min_contact_links,
+        "clearance": float(o.clearance),
     }
     ev, allc, gens, restart, sched = _restarts(hand, obj, space, m, budgets, o, rng, eval_kw)
     ev["restart"] = restart
@@ -567,6 +584,7 @@ def plan_grasps(
             "search_seconds": t_search,
             "rescore_seconds": t_rescore,
             "min_contact_links": int(o.min_contact_links),
+            "clearance": float(o.clearance),
             **physics,
         },
         mesh=obj.mesh,
