@@ -121,6 +121,7 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
         (f"_r{args.restarts}" if args.restarts != 1 else "")
         + (f"_s{args.min_standoff * 1000:g}mm" if args.min_standoff else "")
         + (f"_c{args.clearance * 1000:g}mm" if args.clearance != 0.001 else "")
+        + ("_cf" if args.collision_fails else "")
     )  # a plan with other search options is another plan (defaults: the old names)
     path = (
         Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}{tag}.npz"
@@ -134,7 +135,8 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
     plan = nc.plan_grasps(hand, obj, metric, args.budget, rng_seed, table=not args.no_table,
                           rescore=0, restarts=args.restarts,
                           min_standoff=args.min_standoff,
-                          clearance=args.clearance)  # fmt: skip
+                          clearance=args.clearance,
+                          collision_fails=args.collision_fails)  # fmt: skip
     out = {
         "T_object_hand": plan.T_object_hand,
         "q0": plan.q0,
@@ -260,6 +262,8 @@ def _search_text(args) -> str:
         parts.append(f"{args.restarts} restarts sharing it")
     if args.min_standoff:
         parts.append(f"standoff >= {args.min_standoff * 1000:g} mm")
+    if args.collision_fails:
+        parts.append("noise variations starting in collision score 0")
     if args.clearance != 0.001:
         parts.append(f"open hand placed {args.clearance * 1000:g} mm clear")
     return "".join(f"{p}; " for p in parts)
@@ -425,6 +429,11 @@ def main(argv=None) -> int:
         help="smallest searched standoff, metres (plan_grasps min_standoff; 0)",
     )
     ap.add_argument(
+        "--collision-fails",
+        action="store_true",
+        help="expected-eps: noise variations starting in collision score 0 (plan_grasps)",
+    )
+    ap.add_argument(
         "--clearance",
         type=float,
         default=0.001,
@@ -485,6 +494,7 @@ def main(argv=None) -> int:
         "restarts": args.restarts,
         "min_standoff": args.min_standoff,
         "clearance": args.clearance,
+        "collision_fails": args.collision_fails,
         "grip_force": args.grip_force,
         "n_truth": args.n_truth,
         "objects": rows,

@@ -12,6 +12,7 @@ from nearcontact.plan.metrics import (
     Closed,
     EpsilonMetric,
     ExpectedEpsMetric,
+    closed_epsilon,
     make_metric,
     search_noise,
 )
@@ -53,6 +54,34 @@ def test_expected_eps_equals_nc_expected_epsilon(barrett, cylinder, grasps):
         assert sc.extra["eps_var"][i] == pytest.approx(ref.variance, abs=1e-12)
         assert sc.extra["n_force_closure"][i] == ref.n_force_closure
     assert np.any(sc.value > 0)
+
+
+def test_collision_fails_scores_the_variations_that_start_in_collision_zero(
+    barrett, cylinder, grasps
+):
+    """``collision_fails``: the mean over the variations with those that start inside the
+    object set to 0 -- recomputed here from an independent closing of the same draws."""
+    T, q0 = grasps
+    noise = search_noise(barrett, 12)
+    base = ExpectedEpsMetric(noise, seed=5).score(barrett, cylinder, T, q0)
+    cf = ExpectedEpsMetric(noise, seed=5, collision_fails=True)
+    got = cf.score(barrett, cylinder, T, q0)
+    assert cf.describe()["collision_fails"] is True
+    n_hit = 0
+    for i in range(len(T)):
+        Tv, Qv = noise.sample(T[i], q0[i], np.random.default_rng(5),
+                              dof_limits=barrett.dof_limits)  # fmt: skip
+        res = nc.close_hand(barrett, cylinder, Tv, Qv, record_trajectory=False)
+        hit = np.asarray(res.initial_collision, dtype=bool)
+        n_hit += int(hit.sum())
+        eps, _ = closed_epsilon(cylinder, res.contacts, mu=0.4)
+        assert base.value[i] == pytest.approx(eps.mean(), abs=1e-12)
+        assert got.value[i] == pytest.approx(np.where(hit, 0.0, eps).mean(), abs=1e-12)
+        if not hit.any():
+            assert got.value[i] == base.value[i]
+    # the planned pre-grasps sit 1 mm clear of the cylinder: some noisy draws start inside
+    assert n_hit > 0
+    assert np.any(got.value < base.value)
 
 
 def test_epsilon_metric_equals_nc_epsilon(barrett, cylinder, grasps):

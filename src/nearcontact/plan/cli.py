@@ -1,7 +1,8 @@
 """``nearcontact plan``: search grasps of a hand on an object and rank them.
 
     nearcontact plan --hand H --object O --metric expected-eps|epsilon|cnn:CKPT
-                     [--budget N] [--restarts R] [--min-standoff M] [--clearance C] [--table]
+                     [--budget N] [--restarts R] [--min-standoff M] [--clearance C]
+                     [--collision-fails] [--table]
                      [--check-physics K [--physics-trials T] [--check-diverse RAD]]
                      [--out DIR] [--seed S] ...
 
@@ -41,6 +42,11 @@ def add_parser(subparsers) -> None:
                    help="independent CEM runs sharing the budget, pooled (1)")  # fmt: skip
     p.add_argument("--min-standoff", type=float, default=0.0, metavar="M",
                    help="smallest searched standoff in metres, e.g. 0.005 (0)")  # fmt: skip
+    p.add_argument(
+        "--collision-fails",
+        action="store_true",
+        help="expected-eps: a noise variation starting inside the object scores 0",
+    )
     p.add_argument("--clearance", type=float, default=0.001, metavar="C",
                    help="every link of the open hand placed this far from the object, "
                         "metres (0.001)")  # fmt: skip
@@ -114,6 +120,7 @@ def _run(args) -> int:
         physics_check=args.check_physics, physics_trials=args.physics_trials,
         physics_diverse=args.check_diverse, restarts=args.restarts,
         min_standoff=args.min_standoff, clearance=args.clearance,
+        collision_fails=args.collision_fails,
     )  # fmt: skip
     _print(res, args.top)
     if args.out:

@@ -166,16 +166,25 @@ def search_noise(hand, n_variations: int = 32, base=None):
 
 
 class ExpectedEpsMetric(Metric):
-    """Mean epsilon over noise variations, batched over candidates (module docstring)."""
+    """Mean epsilon over noise variations, batched over candidates (module docstring).
+
+    ``collision_fails``: a variation whose open hand starts inside the object (the
+    closing's ``initial_collision``) scores 0 instead of the epsilon of the contacts it
+    closes to. The paper's labels (and GraspIt!) close such a variation like any other;
+    an execution under pose noise would collide instead, so for planning robust
+    pre-grasps the variation counts as a failed grasp.
+    """
 
     name = "expected-eps"
     key = "expected_eps"
 
-    def __init__(self, noise, *, seed: int = 0, mu: float = 0.4, batch_size: int = 2048):
+    def __init__(self, noise, *, seed: int = 0, mu: float = 0.4, batch_size: int = 2048,
+                 collision_fails: bool = False):  # fmt: skip
         self.noise = noise
         self.seed = int(seed)
         self.mu = float(mu)
         self.batch_size = max(int(batch_size), 1)
+        self.collision_fails = bool(collision_fails)
 
     def score(self, hand, obj, T, q0, closed=None):
         from .. import close_hand  # the public name (closing is becoming a package)
@@ -198,6 +207,10 @@ class ExpectedEpsMetric(Metric):
             res = close_hand(hand, obj, np.concatenate(Tv), np.concatenate(Qv),
                              record_trajectory=False)  # fmt: skip
             eps, why = closed_epsilon(obj, res.contacts, mu=self.mu)
+            if self.collision_fails:
+                hit = np.asarray(res.initial_collision, dtype=bool)
+                eps = np.where(hit, 0.0, eps)
+                why = np.where(hit, "initial_collision", why)
             eps = eps.reshape(e - s, M)
             mean[s:e] = eps.mean(axis=1)
             var[s:e] = eps.var(axis=1)
@@ -217,6 +230,7 @@ class ExpectedEpsMetric(Metric):
             "n_joint": n.n_joint,
             "seed": self.seed,
             "mu": self.mu,
+            "collision_fails": self.collision_fails,
         }
 
 
@@ -301,17 +315,20 @@ class CNNMetric(Metric):
         }
 
 
-def make_metric(spec, hand, *, n_variations=32, noise=None, seed=0, mu=0.4, cnn_feature=None):
+def make_metric(spec, hand, *, n_variations=32, noise=None, seed=0, mu=0.4, cnn_feature=None,
+                collision_fails=False):  # fmt: skip
     """A :class:`Metric` from its spec: ``"expected-eps"``, ``"epsilon"``, ``"cnn:CKPT"``
     or a Metric instance (returned as is). ``n_variations`` sizes the search noise
-    (:func:`search_noise`; ``None`` = the full model), ``noise`` replaces its base."""
+    (:func:`search_noise`; ``None`` = the full model), ``noise`` replaces its base;
+    ``collision_fails`` is :class:`ExpectedEpsMetric`'s (ignored by the others)."""
     if isinstance(spec, Metric):
         return spec
     s = str(spec)
     if s == "epsilon":
         return EpsilonMetric(mu=mu)
     if s in ("expected-eps", "expected_eps"):
-        return ExpectedEpsMetric(search_noise(hand, n_variations, noise), seed=seed, mu=mu)
+        return ExpectedEpsMetric(search_noise(hand, n_variations, noise), seed=seed, mu=mu,
+                                 collision_fails=collision_fails)  # fmt: skip
     if s.startswith("cnn:") and len(s) > 4:
         return CNNMetric(s[4:], hand, feature=cnn_feature)
     raise ConfigurationError(

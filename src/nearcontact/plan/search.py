@@ -329,7 +329,11 @@ def _rank(hand, obj, m, ev, rescore, noise, mu, distinct_distance, distinct_angl
     expected = np.full(len(search_score), np.nan)
     full = None
     if rescore and len(order):
-        full = ExpectedEpsMetric(search_noise(hand, None, noise), mu=mu)
+        full = ExpectedEpsMetric(
+            search_noise(hand, None, noise),
+            mu=mu,
+            collision_fails=getattr(m, "collision_fails", False),
+        )
         top = order[:rescore]
         expected[top] = full.score(hand, obj, ev["T_object_hand"][top], ev["q0"][top]).value
         if m.name == "expected-eps":
@@ -367,6 +371,12 @@ class PlanOptions:
         pose noise most perturbed pre-grasps that start in collision are distal finger
         links *beside* the object, 1 mm clear of it; a larger ``clearance`` keeps every
         link clear (measured in docs/results.md). Finite and > 0.
+    collision_fails : bool
+        ``expected-eps`` only: a noise variation whose open hand starts inside the object
+        scores 0 (False: it is closed like any other, as the paper's labels and GraspIt!
+        do; :class:`~nearcontact.plan.metrics.ExpectedEpsMetric`). Plans for execution
+        under pose noise: the search then prefers pre-grasps with room around the
+        fingers, not only in front of the palm. The full re-scoring uses it too.
     min_standoff : float, metres
         Lower bound of the searched standoff (0): the standoff is searched in
         ``[min_standoff, max(min_standoff, max_standoff)]``. The expected eps prefers
@@ -437,6 +447,7 @@ class PlanOptions:
     physics_options: dict | None = None
     min_standoff: float = 0.0
     clearance: float = 0.001
+    collision_fails: bool = False
     restarts: int = 1
     physics_diverse: float = 0.0
 
@@ -519,7 +530,7 @@ def plan_grasps(
         preshape_bounds=o.preshape_bounds,
     )  # fmt: skip
     m = make_metric(metric, hand, n_variations=o.n_variations, noise=o.noise, mu=o.mu,
-                    cnn_feature=o.cnn_feature)  # fmt: skip
+                    cnn_feature=o.cnn_feature, collision_fails=o.collision_fails)  # fmt: skip
     rescore = (10 if m.name == "expected-eps" else 0) if o.rescore is None else o.rescore
     t0 = time.perf_counter()
     eval_kw = {
