@@ -54,3 +54,23 @@ def test_reproduce_tiny_end_to_end(tmp_path, capsys):
         )
         == 0
     )
+
+
+def test_table1_label_defaults_to_the_shake_test_for_the_paper_preset_only():
+    """The paper's Table I is a shake-test experiment: ``reproduce --preset paper`` labels
+    its target set by physics unless told otherwise; the other presets by eps_mean."""
+    import argparse
+
+    from nearcontact.reproduce import add_parser, table1_physics
+
+    assert table1_physics("paper", None) is True
+    assert table1_physics("paper", False) is False
+    assert table1_physics("quick", None) is False and table1_physics("tiny", None) is False
+    assert table1_physics("quick", True) is True
+    ap = argparse.ArgumentParser()
+    add_parser(ap.add_subparsers())
+    assert ap.parse_args(["reproduce"]).physics is None
+    assert ap.parse_args(["reproduce", "--physics"]).physics is True
+    assert ap.parse_args(["reproduce", "--no-physics"]).physics is False
+    with pytest.raises(SystemExit):  # both at once is refused by the parser
+        ap.parse_args(["reproduce", "--physics", "--no-physics"])

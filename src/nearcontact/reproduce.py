@@ -13,8 +13,10 @@ tests) it
    GQ Model 1 (learned mu_eps thresholded), GQ Model 2 (classifier on the target set),
    GQ Model 3 (with pose-noise augmentation, features recomputed) and GQ Model 4
    (pre-trained on the simulated set's regression task, conv layers frozen, dense
-   layers fine-tuned). The target set's success label is ``eps_mean > 0.002`` by
-   default; with ``physics=True`` (``--physics``) it is the MuJoCo shake test of each
+   layers fine-tuned). The target set's success label is ``eps_mean > 0.002`` for the
+   ``quick`` and ``tiny`` presets; with ``physics=True`` (``--physics``; the ``paper``
+   preset's default, :data:`PRESET_PHYSICS`, ``--no-physics`` turns it off) it is the
+   MuJoCo shake test of each
    grasp (the target set is generated with ``physics: {enabled: true}``, the paper's
    15 s shake, and its ``success`` column is the label); the report says which,
 4. writes ``report.md`` (provenance, both tables, timings), the tables as Markdown +
@@ -48,6 +50,12 @@ PRESET_TARGET_GRASPS = {"quick": 2}
 #: the physics Table I target set per preset: (objects of the paper set, grasps per object);
 #: presets not listed use every paper object and the whole set (84 grasps per object)
 PRESET_PHYSICS_TARGET = {"quick": (("box-m", "cylinder-m", "cone-m", "ellipsoid-m"), 42)}
+#: presets whose Table I is labelled by the shake test unless ``physics=False``: the
+#: paper's Table I is its real-world experiment (shake tests of the IV-B.2 grasp set), and
+#: the eps-labelled alternative at the paper's counts would be a 21,450-row target set
+#: augmented 12x (257,400 feature recomputations and GQ Models 3 and 4 trained on them),
+#: hours on 2 cores against the 1 h 10 min measured with the shake test (docs/results.md)
+PRESET_PHYSICS = {"paper": True}
 #: augmentation copies per target grasp for GQ Model 3 (paper: 572 -> 7,056, about 12)
 PRESET_AUGMENT = {"tiny": 2, "quick": 2, "paper": 12}
 
@@ -192,7 +200,7 @@ def reproduce(
     epochs: int | None = None,
     k: int = 3,
     table1: bool = True,
-    physics: bool = False,
+    physics: bool | None = None,
     progress: bool = True,
     split: str = "random",
     jobs: int | None = None,
@@ -200,7 +208,8 @@ def reproduce(
     """Run the whole pipeline; return the summary dict (also written as JSON).
 
     ``physics=True`` labels the Table I target set by the MuJoCo shake test instead of
-    ``eps_mean > 0.002`` (needs ``mujoco``). ``split`` : folds of Table II ("random",
+    ``eps_mean > 0.002`` (needs ``mujoco``); ``None`` (default): the preset's choice,
+    :func:`table1_physics` (the shake test for ``paper``, ``eps_mean`` otherwise). ``split`` : folds of Table II ("random",
     the paper's protocol; "object": unseen objects; "group"). ``jobs`` : training
     worker processes (default: one per core, one torch thread each).
     """
@@ -215,6 +224,11 @@ def reproduce(
     timings: dict = {}
     cfg = load_config(preset)
     name = str(cfg.get("name", preset))
+    physics = table1_physics(name, physics) and table1
+    if physics:  # the extra is missing: say so before an hour of generation and training
+        from .sim import import_mujoco
+
+        import_mujoco()
     t1_epochs = int(epochs or PRESET_TABLE1_EPOCHS.get(name, 150))
     epochs = int(epochs or PRESET_EPOCHS.get(name, 150))
     config = TrainConfig(epochs=epochs, seed=int(cfg["seed"]))
@@ -288,6 +302,14 @@ def reproduce(
 
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=2, sort_keys=True))
     return summary
+
+
+def table1_physics(preset_name: str, physics: bool | None) -> bool:
+    """Whether Table I is labelled by the shake test: ``physics`` when given, else the
+    preset's default (:data:`PRESET_PHYSICS`; ``False`` for presets not listed)."""
+    if physics is None:
+        return bool(PRESET_PHYSICS.get(str(preset_name), False))
+    return bool(physics)
 
 
 #: the Table I success-label sentence of the report, by label source
@@ -368,10 +390,19 @@ def add_parser(subparsers) -> None:
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--k", type=int, default=3, help="CV folds (default 3)")
     p.add_argument("--no-table1", action="store_true", help="skip the Table I analogue")
-    p.add_argument(
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
         "--physics",
         action="store_true",
-        help="label the Table I target set by the MuJoCo shake test (default: eps_mean > 0.002)",
+        default=None,
+        help="label the Table I target set by the MuJoCo shake test (default for the paper "
+        "preset; the others: eps_mean > 0.002)",
+    )
+    g.add_argument(
+        "--no-physics",
+        dest="physics",
+        action="store_false",
+        help="label Table I by eps_mean > 0.002 even for the paper preset",
     )
     p.add_argument(
         "--split",
