@@ -117,12 +117,8 @@ def _plan(hand, name, obj, metric, args, rng_seed: int) -> dict:
     the physics, so a shake-only re-run need not re-plan)."""
     import nearcontact as nc
 
-    tag = (
-        (f"_r{args.restarts}" if args.restarts != 1 else "")
-        + (f"_s{args.min_standoff * 1000:g}mm" if args.min_standoff else "")
-        + (f"_c{args.clearance * 1000:g}mm" if args.clearance != 0.001 else "")
-        + ("_cf" if args.collision_fails else "")
-    )  # a plan with other search options is another plan (defaults: the old names)
+    # a plan with other search options is another plan (defaults: the old names)
+    tag = "".join(t for t, _ in _search_options(args))
     path = (
         Path(args.cache) / f"{Path(name).stem}_{args.budget}_{rng_seed}{tag}.npz"
         if args.cache
@@ -256,17 +252,22 @@ def _frac(held) -> str:
     return f"{int(np.sum(held))}/{int(np.size(held))}" if np.size(held) else "--"
 
 
+def _search_options(args) -> list[tuple[str, str]]:
+    """``(cache-name tag, report text)`` of each search option not at its default: the
+    one list that both names a cached plan and describes the search in the report."""
+    opts = [
+        (args.restarts != 1, f"_r{args.restarts}", f"{args.restarts} restarts sharing it"),
+        (bool(args.min_standoff), f"_s{args.min_standoff * 1000:g}mm",
+         f"standoff >= {args.min_standoff * 1000:g} mm"),
+        (args.clearance != 0.001, f"_c{args.clearance * 1000:g}mm",
+         f"open hand placed {args.clearance * 1000:g} mm clear"),
+        (args.collision_fails, "_cf", "noise variations starting in collision score 0"),
+    ]  # fmt: skip
+    return [(tag, text) for on, tag, text in opts if on]
+
+
 def _search_text(args) -> str:
-    parts = []
-    if args.restarts != 1:
-        parts.append(f"{args.restarts} restarts sharing it")
-    if args.min_standoff:
-        parts.append(f"standoff >= {args.min_standoff * 1000:g} mm")
-    if args.collision_fails:
-        parts.append("noise variations starting in collision score 0")
-    if args.clearance != 0.001:
-        parts.append(f"open hand placed {args.clearance * 1000:g} mm clear")
-    return "".join(f"{p}; " for p in parts)
+    return "".join(f"{text}; " for _, text in _search_options(args))
 
 
 def _checked_text(args) -> str:

@@ -369,8 +369,11 @@ class PlanOptions:
         least this far from the object (1 mm; :func:`~nearcontact.grasp.sampling.
         place_grasps`). ``min_standoff`` only moves the palm: under 2 mm / 0.05 rad of
         pose noise most perturbed pre-grasps that start in collision are distal finger
-        links *beside* the object, 1 mm clear of it; a larger ``clearance`` keeps every
-        link clear (measured in docs/results.md). Finite and > 0.
+        links *beside* the object, 1 mm clear of it, and a larger ``clearance`` moves
+        them away too -- at a price: on cylinder-m 5 mm cut the noisy starts in
+        collision from 106 to 36 of 200 and the best expected eps from 0.124 to 0.006
+        (no power grasp keeps the fingers that far from the object; docs/planning.md).
+        Finite and > 0.
     collision_fails : bool
         ``expected-eps`` only: a noise variation whose open hand starts inside the object
         scores 0 (False: it is closed like any other, as the paper's labels and GraspIt!
